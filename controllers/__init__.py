@@ -8,7 +8,8 @@ from importlib import import_module
 
 from rths.controllers.base import CONTROLLERS, Controller, available, make_controller, register
 
-_MODULES = ["basic", "extrapolation", "feedforward", "inverse", "adaptive", "mcsmd", "efc", "model_based"]
+_MODULES = ["basic", "extrapolation", "feedforward", "inverse", "adaptive", "mcsmd", "efc", "model_based",
+            "batch"]  # batch last: it marks which of the others step a batch of runs
 
 for _m in _MODULES:
     import_module(f"rths.controllers.{_m}")

@@ -45,6 +45,8 @@ class Controller(ABC):
     uses_trial_derivatives: ClassVar[bool] = False
     #: True when the controller must be designed from an identified transfer-system model
     needs_model: ClassVar[bool] = False
+    #: True when the controller can step a batch of runs at once (set by rths.controllers.batch)
+    batchable: ClassVar[bool] = False
 
     def __init__(self, dt: float) -> None:
         if not dt > 0:
