@@ -192,13 +192,16 @@ def run_benchmark(controller: str, record, *, record_name: str, scale: float, ca
                   perturbed: int = 0, seed: int = 0, rate_hz: float = 4096.0, integrator: str = "rk4",
                   model=None, options: dict | None = None, setup_factory: Callable | None = None,
                   progress: Callable | None = None, nominal_results: dict | None = None,
-                  numerical: Callable | None = None) -> dict:
+                  numerical: Callable | None = None, batch: bool | None = None) -> dict:
     """Run ``rths benchmark vrths`` and return its JSON summary.
 
     One controller design serves every case and every perturbed plant: robustness to the
     perturbation is part of the test.  ``setup_factory(params, dt, seed)`` replaces the in-process
     emulated setup (used for ``--bus``).  ``nominal_results``, when given, receives the nominal
-    :class:`CaseResult` of every case (for plots).
+    :class:`CaseResult` of every case (for plots).  ``batch`` runs every case and plant in one
+    batched loop (:mod:`rths.sites.vrths_batch`; the criteria equal the serial runs' to
+    round-off); by default it does when there are perturbed plants, the setup is the in-process
+    emulation and the controller has a batched form, and otherwise runs them one by one.
     """
     from rths.emulator import perturbed_set
 
@@ -211,19 +214,26 @@ def run_benchmark(controller: str, record, *, record_name: str, scale: float, ca
     t0 = time.perf_counter()
     sim_s = 0.0
     plants = perturbed_set(nominal, perturbed, seed) if perturbed else []
+    runs = [(nominal, seed)] + [(p, seed + 1 + i) for i, p in enumerate(plants)]
+    batched = None
+    if (bool(perturbed) if batch is None else batch) and setup_factory is None and numerical is None:
+        batched = _run_batched(ctrl, scaled, cases, runs, rate_hz, integrator, nominal_results is not None)
     for case in cases:
-        runs = [(nominal, seed)] + [(p, seed + 1 + i) for i, p in enumerate(plants)]
         results = []
         for i, (params, run_seed) in enumerate(runs):
-            setup = setup_factory(params, dt, run_seed) if setup_factory else None
-            res = run_case(case, ctrl, scaled, rate_hz=rate_hz, integrator=integrator,
-                           params=params, seed=run_seed, setup=setup, numerical=numerical)
-            sim_s += res.run.steps * dt
-            results.append(res.criteria)
+            if batched is not None:
+                crit, steps, res = batched[case][i]
+            else:
+                setup = setup_factory(params, dt, run_seed) if setup_factory else None
+                res = run_case(case, ctrl, scaled, rate_hz=rate_hz, integrator=integrator,
+                               params=params, seed=run_seed, setup=setup, numerical=numerical)
+                crit, steps = res.criteria, res.run.steps
+            sim_s += steps * dt
+            results.append(crit)
             if i == 0 and nominal_results is not None:
                 nominal_results[case] = res
             if progress is not None:
-                progress(case, i, len(runs), res.criteria)
+                progress(case, i, len(runs), crit)
         entry = {"nominal": results[0]}
         if plants:
             pert = results[1:]
@@ -234,3 +244,17 @@ def run_benchmark(controller: str, record, *, record_name: str, scale: float, ca
     out["wall_s"] = time.perf_counter() - t0
     out["sim_s"] = sim_s
     return out
+
+
+def _run_batched(ctrl, record, cases, runs, rate_hz, integrator, keep_nominal: bool):
+    """Every case and plant of :func:`run_benchmark` in one batched loop: ``{case: [(criteria,
+    steps, CaseResult or None)]}``, or None when the controller has no batched form."""
+    from rths.sites.vrths_batch import BenchmarkRun, batch_support, run_benchmark_batch
+
+    if batch_support(ctrl) is not None:
+        return None
+    specs = [BenchmarkRun(case, record, params, run_seed) for case in cases for params, run_seed in runs]
+    keep = [j * len(runs) for j in range(len(cases))] if keep_nominal else []
+    out = run_benchmark_batch(specs, ctrl, rate_hz=rate_hz, integrator=integrator, keep=keep)
+    return {case: [(out.criteria[j * len(runs) + i], out.steps[j * len(runs) + i], out.kept.get(j * len(runs) + i))
+                   for i in range(len(runs))] for j, case in enumerate(cases)}

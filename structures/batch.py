@@ -137,6 +137,9 @@ class BatchSubstructure:
         self._groups = _groups(self.integrators)
         self._buf = np.zeros((ns + 2 * n, R))
         self._S = np.zeros((ns, R))
+        # the trial velocity and acceleration as rows on the state (a scheme may report other than
+        # its state's blocks: CR's velocity is its predictor plus dt/2 a)
+        self._vrow, self._arow = _trial_rows(first, self.dof)
 
     @property
     def response(self) -> np.ndarray:
@@ -145,21 +148,26 @@ class BatchSubstructure:
 
     def _trial(self):
         S, n, d = self._S, self.ndof, self.dof
-        return S[d], S[n + d], S[2 * n + d]
+        v = S[n + d] if self._vrow is None else self._vrow @ S
+        a = S[2 * n + d] if self._arow is None else self._arow @ S
+        return S[d], v, a
 
     def reset(self):
         """Every run at rest at step 0 (as ``IntegratedSubstructure.reset``); the trial ``(xd, vd, ad)``."""
         ag0 = self.ground_motion.at(0)
         ag0 = np.broadcast_to(ag0, (self.n_runs,))
         S = np.empty((self._ns, self.n_runs))
+        trial = np.empty((3, self.n_runs))
+        d = self.dof
         for r, it in enumerate(self.integrators):
             it.reset(p0=ag0[r] * self._infl[:, r])
             S[:, r] = it._s
+            trial[:, r] = it.x[d], it.v[d], it.a[d]
         self._S = S
         self._buf[:] = 0.0
         self._buf[: self._ns] = S
         self._k = 0
-        return self._trial()
+        return trial[0], trial[1], trial[2]
 
     def step(self, k: int, fm):
         """Advance every run to step ``k`` with the measured forces ``fm`` (R,); the trial of step ``k``."""
@@ -178,6 +186,25 @@ class BatchSubstructure:
     def stop(self, runs) -> None:
         """Runs that no longer contribute: back to rest (their next steps are not used)."""
         self._buf[: self._ns, runs] = 0.0
+
+
+def _trial_rows(integrator, dof: int):
+    """Rows ``c`` with ``v_d = c . s`` and ``a_d = c . s`` after a step, or None where the trial is
+    the state's own block (found by evaluating the properties on unit states)."""
+    n, ns = integrator.ndof, integrator._ns
+    saved_s, saved_k = integrator._s, integrator.k
+    rows = []
+    try:
+        integrator.k = 1
+        for prop, slot in (("v", n + dof), ("a", 2 * n + dof)):
+            row = np.empty(ns)
+            for j in range(ns):
+                integrator._s = np.eye(ns)[j]
+                row[j] = getattr(integrator, prop)[dof]
+            rows.append(None if np.array_equal(row, np.eye(ns)[slot]) else row)
+    finally:
+        integrator._s, integrator.k = saved_s, saved_k
+    return rows
 
 
 def _groups(integrators) -> list:

@@ -26,12 +26,18 @@ def run(args) -> int:
     width = max(map(len, names))
     for name, desc in names.items():
         model = "  [designed from an identified model]" if CONTROLLERS[name].needs_model else ""
-        print(f"{name:<{width}}  {desc}{model}")
+        batch = "  [steps a batch of runs]" if CONTROLLERS[name].batchable else ""
+        print(f"{name:<{width}}  {desc}{model}{batch}")
+    serial = [n for n in names if not CONTROLLERS[n].batchable]
+    print("\n[steps a batch of runs]: campaigns and `rths benchmark vrths --perturbed N` run its plants in one "
+          "batched loop" + (f"; the others ({', '.join(serial)}) run one plant after another" if serial else ""))
     return 0
 
 
 def _describe(cls) -> int:
     print(f"{cls.name}: {cls.description}")
+    print("steps a batch of runs (campaigns run its plants in one loop)" if cls.batchable
+          else "runs one plant after another (no batched form)")
     if cls.needs_model:
         print("designed from an identified model (--model FILE, or identified first)")
     params = [p for n, p in inspect.signature(cls.__init__).parameters.items() if n not in ("self", "dt", "model")]
