@@ -30,6 +30,7 @@ _COMMANDS = [
     "track",       # rths track
     "emulator",    # rths emulator
     "certs",       # rths certs: a test's CA and site certificates
+    "campaign",    # rths campaign: many benchmark runs, batched, on Dask
 ]
 
 #: what a user's mistake or an aborted test can raise; anything else is a bug and keeps its traceback
