@@ -347,6 +347,12 @@ class _BatchModelBased:
         if self.adapt:
             self.rate, self.eps2 = a.rate, a.eps2
             self.bound = np.array(a.bound)[:, None]
+            self._lo = -self.bound
+            self._p1, self._p2, self._e = self.row["p1"], self.row["p2"], self.row["e"]
+            self._q = slice(self.row["q0"], self.row["q2"] + 1)
+        self._u = self.row["u"]
+        self._force = "fm" in inputs
+        self._extra = len(inputs) > 2
         self.reset()
 
     def reset(self) -> None:
@@ -354,23 +360,22 @@ class _BatchModelBased:
         self.theta = np.zeros((3, self.runs))
 
     def step(self, xd, xm, fm, vd=None, ad=None):
-        z, d, row = self._z, self.dims, self.row
+        z, d = self._z, self.dims
         z[d] = xd
         z[d + 1] = xm
-        extra = {"fm": fm, "vd": vd, "ad": ad}
-        for i, name in enumerate(self.inputs[2:], start=2):
-            z[d + i] = extra[name]
+        if self._extra:
+            for i, value in zip(range(d + 2, d + len(self.inputs)), (fm, vd, ad) if self._force else (vd, ad)):
+                z[i] = value
         out = self.M @ z
         if self.adapt:   # FeedforwardAdaptation.step: the gradient step and the adapted input
-            p1, p2, e = out[row["p1"]], out[row["p2"]], out[row["e"]]
-            q = out[row["q0"]:row["q2"] + 1]
+            p1, p2, e, q = out[self._p1], out[self._p2], out[self._e], out[self._q]
             qq = q * q
             g = self.rate * e / (self.eps2 + qq[0] + qq[1] + qq[2])
-            th = self.theta = _clip(self.theta - g * q, -self.bound, self.bound)
+            th = self.theta = np.minimum(np.maximum(self.theta - g * q, self._lo), self.bound)
             v = xd + th[0] * xd + th[1] * p1 + th[2] * p2
         else:
             v = xd
-        u = out[row["u"]] + self.mv_u * v
+        u = out[self._u] + self.mv_u * v
         state = out[self.ny:]
         if self.v_rows.size:
             state[self.v_rows] += self.v_coef * v

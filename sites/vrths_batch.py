@@ -17,7 +17,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from rths.controllers.base import Controller
-from rths.sites.vrths import CaseResult, _nominal_params, default_setup, reference_response
+from rths.sites.vrths import CaseResult, _nominal_params, reference_response
 
 __all__ = ["BenchmarkRun", "BatchOutcome", "run_benchmark_batch", "batch_support"]
 
@@ -80,6 +80,8 @@ def run_benchmark_batch(runs: Sequence[BenchmarkRun], controller: Controller, *,
     """
     from rths.controllers.batch import batch_controller
     from rths.emulator.batch import BatchSetup
+    from rths.emulator.setup import benchmark_setup
+    from rths.emulator.transfer_system import LinearTransferSystem
     from rths.sites.batch import run_batched
     from rths.structures.batch import BatchGroundMotion, BatchReference, BatchSubstructure
     from rths.structures.benchmark import vrths_case
@@ -95,6 +97,7 @@ def run_benchmark_batch(runs: Sequence[BenchmarkRun], controller: Controller, *,
     cases, integrators, ags, records = {}, {}, [], {}
     infl, setups, structures = [], [], []
     ref_cache: dict = {}
+    plants: dict = {}
     for i in order:
         run = runs[i]
         if run.case not in cases:
@@ -108,7 +111,10 @@ def run_benchmark_batch(runs: Sequence[BenchmarkRun], controller: Controller, *,
         ags.append(records[id(run.record)])
         infl.append(-part.reference.M @ bc.iota)
         params = run.params if run.params is not None else nominal
-        setups.append(default_setup(params, dt, run.seed, noise=noise, quantize=quantize))
+        if params not in plants:   # the exact discretisation once per plant (a nominal plant serves every case)
+            plants[params] = LinearTransferSystem(params, dt)
+        setups.append(benchmark_setup(params=params, dt=dt, seed=run.seed, noise=noise, quantize=quantize,
+                                      transfer_system=plants[params]))
         key = (run.case, params)
         if key not in ref_cache:
             g = part.Gamma[:, 0]
