@@ -89,6 +89,7 @@ class CanMaster:
         self.tpdo1 = PdoCodec.from_od(od, 0x1A00)
         self.tpdo2 = PdoCodec.from_od(od, 0x1A01)
         self.tpdo3 = PdoCodec.from_od(od, 0x1A02)
+        self.tpdo4 = PdoCodec.from_od(od, 0x1A03)
         self._check_layout()
         self.last_heartbeat: dict[int, float] = {}
         self.heartbeat_state: dict[int, int] = {}
@@ -104,6 +105,10 @@ class CanMaster:
         self._tpdo1_ids = {TPDO_BASE[0] + nid: i for i, nid in enumerate(self.node_ids)}
         self._tpdo2_ids = {TPDO_BASE[1] + nid: i for i, nid in enumerate(self.node_ids)}
         self._tpdo3_ids: dict[int, int] = {}
+        self._tpdo4_ids: dict[int, int] = {}
+        self._opt: dict = {}
+        #: the emulator's true positions (m) from its diagnostic TPDO4, when enabled (else None)
+        self.true_x: list[float] | None = None
         self._valve_msgs = [can.Message(arbitration_id=RPDO_BASE[1] + nid, data=bytes(len(self.rpdo2)),
                                         is_extended_id=False) for nid in self.node_ids]
         self.x = [0.0] * len(self.node_ids)
@@ -113,6 +118,9 @@ class CanMaster:
         self._phase: Phase = "cyclic"
         self._stale: tuple[int, int] | None = None
         self.counters = SequenceChecker(bits=16)
+        #: ``hook(direction, cob_id, data, k)`` for every frame of the cyclic path (a recorder's
+        #: raw CAN channel); None costs nothing
+        self.frame_hook = None
         #: perf_counter time of the last SYNC and the seconds from it to the cycle's last TPDO
         self.sync_time = 0.0
         self.latency = float("nan")
@@ -122,7 +130,8 @@ class CanMaster:
                   "rpdo2": (Obj.VALVE_COMMAND, Obj.SETPOINT_COUNTER),
                   "tpdo1": (Obj.POSITION_ACTUAL, Obj.CYCLE_COUNTER, Obj.STATUS_WORD),
                   "tpdo2": (Obj.FORCE_ACTUAL, Obj.CYCLE_COUNTER),
-                  "tpdo3": (Obj.ACCELERATION_ACTUAL, Obj.CYCLE_COUNTER)}
+                  "tpdo3": (Obj.ACCELERATION_ACTUAL, Obj.CYCLE_COUNTER),
+                  "tpdo4": (Obj.POSITION_TRUE, Obj.CYCLE_COUNTER)}
         for name, keys in expect.items():
             if getattr(self, name).keys != keys:
                 raise ProtocolError(f"EDS {self.eds}: {name} mapping {getattr(self, name).keys} is not the rths layout {keys}")
@@ -217,11 +226,16 @@ class CanMaster:
     def start(self, control_word: int = CW_D | CW_H | CW_M) -> None:
         """NMT start every node and enable it (default: ACTIVE); counters restart."""
         self.set_phase("service")
-        self._tpdo3_ids = {}
-        for i, nid in enumerate(self.node_ids):  # TPDO3 (acceleration) on shake tables only
-            cob = self.sdo_read(nid, (0x1802, 1))
+        self._tpdo3_ids, self._tpdo4_ids = {}, {}
+        for i, nid in enumerate(self.node_ids):
+            cob = self.sdo_read(nid, (0x1802, 1))   # TPDO3 (acceleration) on shake tables only
             if not cob & 0x80000000:
                 self._tpdo3_ids[cob & 0x7FF] = i
+            cob = self.sdo_read(nid, (0x1803, 1))   # TPDO4 (an emulator's truth) when enabled
+            if not cob & 0x80000000:
+                self._tpdo4_ids[cob & 0x7FF] = i
+        self.true_x = [0.0] * len(self.node_ids) if len(self._tpdo4_ids) == len(self.node_ids) else None
+        self._opt = self._optional_tpdos()
         for nid in self.node_ids:
             self.nodes[nid].nmt.send_command(0x01)
         for nid in self.node_ids:
@@ -247,6 +261,16 @@ class CanMaster:
         """Stop the notifier thread (the bus stays open)."""
         self.set_phase("cyclic")
 
+    def enable_truth(self, on: bool = True) -> None:
+        """Switch the nodes' diagnostic TPDO4 (an emulator's noise-free position) on or off.
+
+        Only an emulated node has the object behind it (0x2014): real devices abort the SDO
+        write, and their truth stays unknown.  Takes effect at the next :meth:`start`.
+        """
+        for nid in self.node_ids:
+            cob = self.sdo_read(nid, (0x1803, 1))
+            self.sdo_write(nid, (0x1803, 1), (cob & ~0x80000000) if on else (cob | 0x80000000))
+
     def declare_period(self, period: float) -> None:
         """Communication cycle period (0x1006, CiA 301 §7.5.2.6) on every node: the SYNC period of
         a real-time run, so that an emulator host polls for the SYNC it expects; 0 for lockstep."""
@@ -256,19 +280,23 @@ class CanMaster:
     # ------------------------------------------------------------------ cyclic path
     def send_setpoints(self, setpoints: Sequence[float], k: int) -> None:
         """RPDO1 with the position set-points (m) and the step counter ``k``."""
-        pack, send = self.rpdo1.pack, self.bus.send
+        pack, send, hook = self.rpdo1.pack, self.bus.send, self.frame_hook
         counter = k & 0xFFFF
         for msg, sp in zip(self._rpdo_msgs, setpoints):
             msg.data = bytearray(pack(_nm(sp), counter))
             send(msg)
+            if hook is not None:
+                hook("tx", msg.arbitration_id, msg.data, k)
 
     def send_valve_commands(self, commands: Sequence[float], k: int) -> None:
         """RPDO2 with the servo-valve commands (closed-loop spool mode; m of error) and ``k``."""
-        pack, send = self.rpdo2.pack, self.bus.send
+        pack, send, hook = self.rpdo2.pack, self.bus.send, self.frame_hook
         counter = k & 0xFFFF
         for msg, v in zip(self._valve_msgs, commands):
             msg.data = bytearray(pack(_nm(v), counter))
             send(msg)
+            if hook is not None:
+                hook("tx", msg.arbitration_id, msg.data, k)
 
     def send_commands(self, values: Sequence[float], *, valve: bool = False) -> None:
         """The RPDO set-points (or, ``valve=True``, servo-valve commands) of the coming cycle."""
@@ -285,7 +313,7 @@ class CanMaster:
             ``time.monotonic()`` seconds.
         poll : bool
             Never block on the bus (real time: a blocked process wakes up late on a virtual
-            machine, REFERENCE §5), spinning on non-blocking reads instead.
+            machine: bench/vm_wakeup.py), spinning on non-blocking reads instead.
 
         Returns
         -------
@@ -298,6 +326,8 @@ class CanMaster:
         k = self.k = self.k + 1
         self.sync_time = t0 = time.monotonic()
         self.bus.send(self._sync_msg)
+        if self.frame_hook is not None:
+            self.frame_hook("tx", SYNC_ID, b"", k)
         self._stale = None
         complete = self._intake(k, deadline, poll)
         self.latency = time.monotonic() - t0 if complete else float("nan")
@@ -331,15 +361,16 @@ class CanMaster:
         return f"no TPDOs of cycle {self.k} within {self.tpdo_timeout:.3f} s on {self.bus.channel_info}{hint}"
 
     def _intake(self, k: int, deadline: float, poll: bool = False) -> bool:
-        """Receive until every node's TPDO1 and TPDO2 (and TPDO3) of cycle ``k`` are in."""
+        """Receive until every node's TPDO1 and TPDO2 (and TPDO3, TPDO4 where on) of cycle ``k`` are in."""
         want = k & 0xFFFF
         n = len(self.node_ids)
-        got1, got2, got3 = [False] * n, [False] * n, [False] * n
-        t3 = self._tpdo3_ids
-        need = 2 * n + len(t3)
+        got1, got2 = [False] * n, [False] * n
+        opt = self._opt   # TPDO3 (acceleration), TPDO4 (an emulator's truth), where sent
+        got_opt: set[int] = set()
+        need = 2 * n + len(opt)
         recv, clock = self.bus.recv, time.monotonic
         t1, t2 = self._tpdo1_ids, self._tpdo2_ids
-        u1, u2, u3 = _strict(self.tpdo1), _strict(self.tpdo2), _strict(self.tpdo3)
+        u1, u2 = _strict(self.tpdo1), _strict(self.tpdo2)
         while need:
             now = clock()
             self._check_heartbeats(now)
@@ -349,6 +380,8 @@ class CanMaster:
             if msg is None:
                 continue
             cob = msg.arbitration_id
+            if self.frame_hook is not None:
+                self.frame_hook("rx", cob, msg.data, k)
             i = t1.get(cob)
             if i is not None:
                 pos, counter, status = u1(msg.data)
@@ -365,16 +398,24 @@ class CanMaster:
                     got2[i] = True
                     need -= 1
                 continue
-            i = t3.get(cob)
-            if i is not None:
-                acc, counter = u3(msg.data)
-                if self._counter_ok(counter, want, cob) and not got3[i]:
-                    self.a[i] = acc * ACCELERATION_UNIT
-                    got3[i] = True
+            o = opt.get(cob)
+            if o is not None:
+                i, unpack, values, unit = o
+                value, counter = unpack(msg.data)
+                if self._counter_ok(counter, want, cob) and cob not in got_opt:
+                    values[i] = value * unit
+                    got_opt.add(cob)
                     need -= 1
                 continue
             self._other(cob, msg.data)
         return True
+
+    def _optional_tpdos(self) -> dict:
+        """cob -> (node index, unpack, the list it fills, unit) of the TPDOs only some nodes send."""
+        opt = {cob: (i, _strict(self.tpdo3), self.a, ACCELERATION_UNIT) for cob, i in self._tpdo3_ids.items()}
+        if self.true_x is not None:   # every node sends it, or the truth stays unknown
+            opt.update({cob: (i, _strict(self.tpdo4), self.true_x, POSITION_UNIT) for cob, i in self._tpdo4_ids.items()})
+        return opt
 
     def _counter_ok(self, counter: int, want: int, cob: int) -> bool:
         kind = self.counters.classify(counter, want)

@@ -1,6 +1,6 @@
 """Safety limits of the actuators: stroke, velocity, force.
 
-The virtual RTHS benchmark (Silva et al., MSSP 2020; REFERENCE section 1.2) declares a run void
+The virtual RTHS benchmark (Silva et al., MSSP 2020; its section 2) declares a run void
 when the actuator reaches its force capacity (8900 N), its stroke (+/-7 mm) or its velocity
 (300 mm/s).
 """
@@ -54,6 +54,11 @@ class Limits:
         if type(x) is float or np.ndim(x) == 0:
             if -self.stroke < x < self.stroke and -self.velocity < v < self.velocity and -self.force < f < self.force:
                 return None
+        elif (np.abs(x).max() < self.stroke and np.abs(v).max() < self.velocity
+              and np.abs(f).max() < self.force):
+            # several actuators within limits (the per-sample case): one pass per quantity; a
+            # NaN fails the comparison and gets the named message below
+            return None
         for label, unit, scale, value, limit in (
             ("stroke |x|", "mm", 1e3, x, self.stroke),
             ("velocity |v|", "mm/s", 1e3, v, self.velocity),

@@ -10,7 +10,7 @@ Two configurations share the :class:`TransferSystem` step interface:
 
 * :class:`LinearTransferSystem`: the plant of the virtual RTHS benchmark (Silva, Gomez,
   Maghareh, Dyke & Spencer, "Benchmark control problem for real-time hybrid simulation", MSSP
-  2020; REFERENCE section 1.1), an LTI system discretised exactly.
+  2020; §2), an LTI system discretised exactly.
 * :class:`PhysicalTransferSystem`: a nonlinear servo-hydraulic model (digital PID, spool
   dynamics and saturation, orifice flow from a finite supply pressure, oil compressibility,
   leakage) built from the components of :mod:`rths.emulator.servo`.
@@ -105,6 +105,14 @@ class TransferSystem(ABC):
     @abstractmethod
     def reset(self) -> None:
         """Return to rest (all states zero)."""
+
+    def auxiliary(self, aux) -> None:
+        """Auxiliary commands for the coming samples (a semi-active device's current, ...).
+
+        A transfer system with such a device overrides this; the others refuse it.
+        """
+        raise ValueError(f"{type(self).__name__} takes no auxiliary commands (aux = {list(aux)}): the test "
+                         "sends a command to a device this setup does not have")
 
     @abstractmethod
     def step(self, u):

@@ -63,6 +63,10 @@ def register(sub) -> None:
     p.add_argument("--wan-jitter-ms", type=float, metavar="MS", help="standard deviation of the emulated round trip")
     p.add_argument("--wan-loss", type=float, metavar="P", help="datagram loss probability (the sites then talk udp/)")
     p.add_argument("--wan-profile", metavar="FILE", help="a WAN profile (TOML/JSON, rths.sites.wan.WanProfile) for each direction")
+    p.add_argument("--live", action="store_true",
+                   help="serve the run to the Foxglove app on ws://127.0.0.1 (a port of its own; the layout "
+                        "file is printed)")
+    p.add_argument("--live-port", type=int, default=0, metavar="N", help="the live view's port (0: any free one)")
     p.add_argument("--json", metavar="FILE", help="also write the summary here")
     p.add_argument("--check", action="store_true", help="validate the test definition, print it resolved, and exit")
     p.add_argument("--runs-dir", default="runs", metavar="DIR", help="where run directories are made")
@@ -285,12 +289,51 @@ def _summary_text(summary: dict) -> str:
     return "\n".join(lines)
 
 
+def _experiment(args) -> int | None:
+    """``rths run`` of one of the seed's experiments (MR damper, shake table, multi-actuator):
+    their own runner, in process; None when the definition is an RTHS of the distributed sites."""
+    import tomllib
+
+    from rths.sites.experiments import experiment_kind, run_experiment
+
+    if not args.test or not Path(args.test).is_file():
+        return None
+    try:
+        data = tomllib.loads(Path(args.test).read_text())
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError):
+        return None   # load_test names the problem
+    kind = experiment_kind(data)
+    if kind is None:
+        return None
+    if args.check:
+        print(f"rths run --check: {args.test} is a {kind} experiment (rths benchmark {kind} checks it as it runs)",
+              file=sys.stderr)
+        return 0
+    _check_output(args.json, "--json")
+    name = (data.get("test") or {}).get("name", kind)
+    run_dir = _run_dir(args.runs_dir, str(name))
+    t0 = time.monotonic()
+    result = run_experiment(args.test, kind, run_dir)
+    summary = {"test": name, "mode": "lockstep (one process: the experiment's own runner)", "experiment": kind,
+               "state": "completed", "reason": None, "results": result, "wall_s": time.monotonic() - t0,
+               "run_dir": str(run_dir)}
+    text = json.dumps(summary, indent=2, default=str)
+    (run_dir / "summary.json").write_text(text)
+    if args.json:
+        Path(args.json).write_text(text)
+    print(f"experiment {kind} ({name}): completed in {summary['wall_s']:.1f} s; results in {run_dir}/summary.json")
+    return 0
+
+
 def run(args) -> int:
     from rths.sites.coordinator import Coordinator
     from rths.sites.experimental import check_experimental
     from rths.sites.numerical import check_numerical
     from rths.sites.test_definition import dump_toml
 
+    done = _experiment(args)
+    if done is not None:
+        return done
     defn = _definition(args)
     _check_output(args.json, "--json")
     if args.check:
@@ -316,11 +359,18 @@ def run(args) -> int:
         endpoints = [ep for ep in defn.sites.experimental.listen if ep.startswith("tcp/")][:1] + defn.sites.numerical.listen
     progress = _Progress(args.quiet)
     outcome = None
-    session = coordinator = None
+    session = coordinator = live = tap = None
     t0 = time.monotonic()
     try:
         session = _connect(endpoints, procs, run_dir)
         coordinator = Coordinator(defn, session, on_event=progress)
+        if args.live:
+            from rths.sites.live import LAYOUT_PATH, LiveView, WireTap
+
+            live = LiveView(args.live_port)
+            tap = WireTap(session, defn.test.name, live, defn.dt)
+            print(f"rths run: live view on {live.url} (Foxglove: open connection, Foxglove WebSocket; layout "
+                  f"{LAYOUT_PATH})", file=sys.stderr, flush=True)
         outcome = coordinator.run()
     except KeyboardInterrupt:
         if coordinator is not None:
@@ -328,6 +378,10 @@ def run(args) -> int:
         raise
     finally:
         progress.close()
+        if tap is not None:
+            tap.close()
+        if live is not None:
+            live.close()
         if coordinator is not None:
             coordinator.close()
         if session is not None:
