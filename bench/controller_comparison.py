@@ -206,16 +206,18 @@ def markdown(table: dict, meta: dict) -> str:
                       f"stated for {', '.join(r for r in GOAL_RECORDS if r in table[GOAL]['goals'])}):", ""]
         for rname, g in table[GOAL]["goals"].items():
             lines.append(f"- {rname}: " + ", ".join(f"{k} {'met' if v else 'NOT met'}" for k, v in g.items()))
-    lines += ["", "Void runs per record and case (runs of 1 nominal + perturbed plants):", ""]
+    lines += ["", "Void runs per record and case (of 1 nominal + the perturbed plants):", ""]
     for name, entry in table.items():
-        for rname, per_case in entry.get("runs", {}).items():
-            for case, runs in per_case.items():
-                rows = [runs["nominal"]] + runs["perturbed"]
-                void = [r for r in rows if r.get("void")]
-                if void and len(void) < len(rows):
-                    kinds = sorted({_limit_kind(r) for r in void})
-                    lines.append(f"- {name}, {rname} case {case}: {len(void)}/{len(rows)} void "
-                                 f"({', '.join(kinds)})")
+        cells = [(rname, case, [runs["nominal"]] + runs["perturbed"])
+                 for rname, per_case in entry.get("runs", {}).items() for case, runs in per_case.items()]
+        if cells and all(r.get("void") for _, _, rows in cells for r in rows):
+            lines.append(f"- {name}: every run void")
+            continue
+        for rname, case, rows in cells:
+            void = [r for r in rows if r.get("void")]
+            if void:
+                kinds = sorted({_limit_kind(r) for r in void})
+                lines.append(f"- {name}, {rname} case {case}: {len(void)}/{len(rows)} void ({', '.join(kinds)})")
     return "\n".join(lines) + "\n"
 
 
