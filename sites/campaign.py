@@ -20,6 +20,7 @@ then parameter studies.  A *campaign file* (TOML) names the axes; every combinat
     integrators = ["rk4"]
     controllers = ["pi-lead", {name = "model-based-fffb", label = "fffb-fixed", options = {adapt = false}},
                    {name = "model-based-fffb", sweep = {adapt_rate = [1e-3, 4e-3]}}]
+    # or ["all"]: every single-actuator controller
 
 Runs are grouped into *tasks*: runs of one controller design, rate and integrator, at most
 ``batch_size`` of them, in a fixed order; a task is one batched loop
@@ -185,13 +186,20 @@ class AxesSection(_Section):
             return v
         out = []
         for item in v:
-            if item == "all":
-                out.extend({"name": n} for n in available())
+            if item == "all":   # the benchmark drives one actuator: the multi-actuator designs are not for it
+                out.extend({"name": n} for n, cls in _registry(available()).items()
+                           if cls.__module__ != "rths.controllers.mimo")
             elif isinstance(item, str):
                 out.append({"name": item})
             else:
                 out.append(item)
         return out
+
+
+def _registry(names) -> dict:
+    from rths.controllers.base import CONTROLLERS
+
+    return {n: CONTROLLERS[n] for n in names}
 
 
 class Campaign(BaseModel):
