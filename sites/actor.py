@@ -35,7 +35,7 @@ import zenoh
 from rths.bus.messages import (EVENT, STATUS, Control, Decoder, Probe, Trial, encode_control, encode_daq)
 from rths.bus.sequence import SequenceChecker
 from rths.bus.zenoh import Inbox, LivelinessWatch, key
-from rths.errors import LinkSilentError
+from rths.errors import LinkSilentError, RthsError
 from rths.sites.hybrid import Lockstep, LoopTiming, Periodic
 
 __all__ = ["ActorSite", "ServeReport", "Policy"]
@@ -153,14 +153,16 @@ class ActorSite:
         self._seq = 0
         self._daq_sent_ns: dict[int, int] = {}
         self._lat: list[float] = []
-        self.local.reset(clock.period)
         serve = {"lockstep": self._serve_lockstep, "realtime": self._serve_realtime,
                  "predicted": self._serve_realtime, "continuous": self._serve_continuous}[policy.name]
         rep = self._rep
         try:
+            self.local.reset(clock.period)
             serve(n_steps, clock, policy)
         except LinkSilentError as exc:
             rep.state, rep.reason = "aborted", str(exc)
+        except (RthsError, TimeoutError) as exc:   # a CAN cycle that never completed, a protocol fault
+            rep.state, rep.reason = "aborted", f"experimental site at step {rep.steps}: {exc}"
         finally:
             clock.stop()
         rep.rejected_messages = self._decode.total_rejected
@@ -339,8 +341,13 @@ class ActorSite:
         rep.steps = k + 1
         if self.recorder is not None:
             self._record(k, realtime, late_s, xd, vd, ad, xm, fm, predicted)
-        if local.void:
-            rep.state, rep.reason = "void", local.void_reason
+        if local.void:   # a device fault voids the run; the site's own interlocks abort it
+            rep.state = "aborted" if getattr(local, "tripped", False) else "void"
+            rep.reason = local.void_reason
+            return True
+        rec = self.recorder
+        if rec is not None and not (k & 255) and not rec.alive:   # a lab does not go on unrecorded
+            rep.state, rep.reason = "aborted", f"the experimental site's recorder stopped at step {k}"
             return True
         if self._check_stop(k):
             rep.state, rep.reason = "aborted", self.stop_reason
@@ -411,6 +418,10 @@ class ActorSite:
             if isinstance(msg, Control) and msg.body.get("command") in ("abort", "stop"):
                 self.stop_reason = f"{msg.body.get('command')} from the coordinator at step {k}: {msg.body.get('reason', '')}".rstrip(": ")
                 return True
+            if isinstance(msg, Control) and msg.body.get("command") == "inject":   # a dry run's fault
+                from rths.sites.faults import inject_at_site
+
+                inject_at_site(self, msg.body, k)
             data = self._commands.try_get()
         self.watch.update()
         if "numerical" in self.watch.gone:

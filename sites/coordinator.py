@@ -69,6 +69,7 @@ class Coordinator:
         self._t0 = time.monotonic()
         self.outcome = RunOutcome()
         self._seq = 0
+        self._departed: set[str] = set()
 
     def close(self) -> None:
         for inbox in self._status.values():
@@ -87,8 +88,24 @@ class Coordinator:
         self._cmd.put(encode_control(COMMAND, 0, self._seq, {"command": name, **body}))
         self._event("coordinator", name, body.get("reason"))
 
-    def _event(self, site: str, state: str, detail=None) -> None:
-        self.outcome.events.append((round(time.monotonic() - self._t0, 4), site, state, detail))
+    def _event(self, site: str, state: str, detail=None, at: float | None = None) -> None:
+        t = time.monotonic() - self._t0 if at is None else at
+        self.outcome.events.append((round(t, 4), site, state, detail))
+
+    def elapsed(self) -> float:
+        """Seconds since the coordinator started (the clock of :attr:`RunOutcome.events`)."""
+        return time.monotonic() - self._t0
+
+    def note(self, site: str, state: str, detail=None, *, at: float | None = None) -> None:
+        """Add an event of another actor (a fault injector) to the run's events."""
+        self._event(site, state, detail, at)
+
+    def _note_departures(self) -> None:
+        """A site whose liveliness token went away is an event, at the time it went."""
+        for site, t in list(self.watch.gone.items()):
+            if site not in self._departed:
+                self._departed.add(site)
+                self._event(site, "gone", "its liveliness token is gone", at=t - self._t0)
 
     def _next_status(self, site: str, timeout: float) -> dict | None:
         data = self._status[site].get(timeout)
@@ -117,6 +134,7 @@ class Coordinator:
                 if body is not None and body.get("state") in want:
                     got[site] = body
             self.watch.update()
+            self._note_departures()
             gone = [s for s in sites if s in self.watch.gone and s not in got]
             if gone:  # the others notice too and report: give them a moment
                 end = min(end, self.watch.gone[gone[0]] + 5.0)

@@ -275,6 +275,10 @@ class EmulatorHost:
             node.on_physics_change = self._physics_changed
         self.by_id = {node.node_id: node for node in self.nodes}
         self.syncs = 0
+        #: fault injection (``rths run --inject can:drop``): TPDOs are not sent before this
+        #: clock time, and counted in :attr:`dropped_frames`
+        self.drop_until = -math.inf
+        self.dropped_frames = 0
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._rebuild()
@@ -442,6 +446,10 @@ class EmulatorHost:
         self._route = route
 
     def _send(self, frames: list[Frame]) -> None:
+        if self.drop_until > -math.inf and self.clock() < self.drop_until:
+            kept = [f for f in frames if not 0x180 < f[0] < 0x500]   # TPDO1..4 lost on the wire
+            self.dropped_frames += len(frames) - len(kept)
+            frames = kept
         for cob_id, data in frames:
             self.bus.send(can.Message(arbitration_id=cob_id, data=data, is_extended_id=False))
 
@@ -475,6 +483,12 @@ def serve_emulator(url: str, config=None, *, spin: float = DEFAULT_SPIN, stop: t
         gc.collect()
         gc.freeze()
         ids = [n.node_id for n in config.nodes]
+        if threading.current_thread() is threading.main_thread():   # rths run --inject can:drop
+            from rths.sites.faults import DROP_S
+
+            def drop(*_):
+                host.drop_until = host.clock() + DROP_S
+            signal.signal(signal.SIGUSR1, drop)
         print(f"rths emulator: nodes {ids} on {url}; stop with Ctrl-C", file=sys.stderr, flush=True)
         host.run(stop)
     print("rths emulator: stopped", file=sys.stderr, flush=True)

@@ -25,7 +25,7 @@ from rths.errors import LinkSilentError, RthsError, UserError
 from rths.sites.test_definition import TestDefinition, digest
 
 __all__ = ["LabLimits", "emulator_config", "build_setup", "prepare_controller", "check_experimental",
-           "serve_experimental"]
+           "serve_experimental", "supervise"]
 
 log = logging.getLogger(__name__)
 
@@ -132,6 +132,27 @@ def prepare_controller(defn: TestDefinition, setup, run_dir: Path | None = None,
     return controller, path, model
 
 
+def supervise(defn: TestDefinition, local):
+    """The site's interlocks around ``local`` (:class:`rths.sites.safety.SafetySupervisor`) from the
+    test's ``[experimental]`` limits and ``[safety]`` section."""
+    import math
+
+    from rths.analysis.energy import EnergyIndicator
+    from rths.sites.hybrid import TargetLimits
+    from rths.sites.safety import SafetySupervisor, device_watchdog_ms
+
+    ex, sf = defn.experimental, defn.safety
+    limits = TargetLimits(displacement=ex.stroke_m, velocity=ex.velocity_mps,
+                          acceleration=sf.max_acceleration_mps2 or math.inf, increment=sf.max_increment_m or math.inf,
+                          force=sf.force_margin * ex.force_N)
+    energy = None
+    if sf.energy:
+        energy = EnergyIndicator(defn.actuator_dt, threshold=sf.energy_threshold, window=sf.energy_window_s,
+                                 min_energy=sf.energy_min_J, n_actuators=local.n_actuators)
+    watchdog = device_watchdog_ms(defn.actuator_dt, defn.realtime, sf.device_watchdog_ms) if ex.setup == "can" else 0
+    return SafetySupervisor(local, limits, energy, watchdog_ms=watchdog)
+
+
 def serve_experimental(defn: TestDefinition, *, listen: list[str], connect: list[str], run_dir: Path | None = None,
                        lab: LabLimits = LabLimits(), spawn_emulator: bool = False, start_timeout: float = 60.0,
                        idle_timeout: float = 3600.0) -> int:
@@ -145,7 +166,9 @@ def serve_experimental(defn: TestDefinition, *, listen: list[str], connect: list
     from rths.sites.local import LocalSite
 
     test_id = defn.test.name
-    session = open_session(listen, connect, timeout=start_timeout, peers=0)
+    from rths.sites.secure import site_session
+
+    session = site_session(defn, "experimental", listen, connect, timeout=start_timeout, peers=0)
     token = session.liveliness().declare_token(key(test_id, "experimental", "alive"))
     status = session.declare_publisher(key(test_id, "experimental", "status"))
     commands = Inbox(session, key(test_id, "coordinator", "command"))
@@ -189,7 +212,7 @@ def serve_experimental(defn: TestDefinition, *, listen: list[str], connect: list
                 if reasons:
                     say({"state": "refused", "reasons": reasons})
                     continue
-                local = LocalSite(controller, setup)
+                local = supervise(defn, LocalSite(controller, setup))
                 if run_dir is not None:
                     from rths.sites.numerical import _open_recorder
 
@@ -259,19 +282,26 @@ def _finish(defn: TestDefinition, actor, report, say) -> int:
     """The final report: what happened, the loop's figures and ``J2_floor`` of the executed trials."""
     from rths.analysis.criteria import nrms
 
+    from rths.sites.safety import soft_stop
+
     local = actor.local
+    if report.state != "completed":   # the others learn at once; the ramp to rest comes next
+        say({"state": "stopping", "outcome": report.state, "reason": report.reason, "k": report.steps})
     floor = None
     if report.steps and report.state == "completed":
         xd = np.array(report.xd, dtype=float)
         err = local.setup.ideal_sensor_error(xd)
         if err is not None:
             floor = nrms(err, xd)
-    try:
-        actuators = local.setup.hold()
-    except (RthsError, TimeoutError, OSError) as exc:
-        actuators = f"unknown ({exc})"
+    actuators, ramp = soft_stop(local, velocity=defn.safety.rest_velocity_mps, dt=defn.actuator_dt)
     body = {**report.summary(), "state": "finished", "outcome": report.state, "reason": report.reason,
-            "J2_floor": floor, "actuators": actuators}
+            "J2_floor": floor, "actuators": actuators, "rest": ramp.as_dict(),
+            "interlock": getattr(local, "trip_kind", None),
+            "device_watchdog_ms": getattr(local, "watchdog_ms", 0) if getattr(local, "watchdog_armed", False) else 0}
+    energy = getattr(local, "energy", None)
+    if energy is not None:
+        body["energy"] = {"fired": energy.fired, "fired_at": energy.fired_at, "created_J": energy.energy,
+                          "loss_factor": energy.loss_factor}
     say(body)
     rec = actor.recorder
     if rec is not None:   # what the next morning's analysis needs that the streams do not carry

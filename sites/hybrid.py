@@ -69,18 +69,22 @@ class TargetLimits:
         Largest ``|v_d|`` (m/s) and ``|a_d|`` (m/s^2); default unbounded.
     increment : float
         Largest ``|x_d[k+1] - x_d[k]|`` (m); default unbounded.
+    force : float
+        Largest measured ``|f_m|`` (N) before the next step may run (:meth:`check_force`; the
+        experimental site's interlock, :mod:`rths.sites.safety`); default unbounded.
     """
 
     displacement: float = UNSTABLE_DISPLACEMENT
     velocity: float = math.inf
     acceleration: float = math.inf
     increment: float = math.inf
+    force: float = math.inf
 
     def __post_init__(self) -> None:
-        for name in ("displacement", "velocity", "acceleration", "increment"):
+        for name in ("displacement", "velocity", "acceleration", "increment", "force"):
             value = getattr(self, name)
             if not value > 0:
-                raise ValueError(f"TargetLimits.{name} must be positive (m, m/s, m/s^2), got {value!r}")
+                raise ValueError(f"TargetLimits.{name} must be positive (m, m/s, m/s^2, m, N), got {value!r}")
 
     def check(self, k: int, xd, vd, ad, previous) -> str | None:
         """None when the trial of step ``k`` is acceptable, else why not."""
@@ -97,6 +101,15 @@ class TargetLimits:
             if not np.all(d <= self.increment):
                 return (f"target rejected at step {k}: increment {np.max(d):.4g} m in one step, "
                         f"limit {self.increment:.4g} m")
+        return None
+
+    def check_force(self, k: int, fm) -> str | None:
+        """None when the force measured at the end of step ``k`` is within bounds, else why not."""
+        if self.force == math.inf:
+            return None
+        f = np.abs(np.asarray(fm, dtype=float))
+        if not np.all(f < self.force):   # also catches NaN
+            return f"measured force rejected at step {k}: |f_m| = {np.max(f):.1f} N, limit {self.force:g} N"
         return None
 
     @property

@@ -152,7 +152,9 @@ def serve_numerical(defn: TestDefinition, *, listen: list[str], connect: list[st
     Returns the process exit status: 0 when the test completed, 1 otherwise.
     """
     test_id = defn.test.name
-    session = open_session(listen, connect, timeout=start_timeout)
+    from rths.sites.secure import site_session
+
+    session = site_session(defn, "numerical", listen, connect, timeout=start_timeout)
     token = session.liveliness().declare_token(key(test_id, "numerical", "alive"))
     status = session.declare_publisher(key(test_id, "numerical", "status"))
     commands = _Commands()

@@ -306,6 +306,11 @@ class Recorder:
 
     # -- the loop's side: append and return -----------------------------------------------------
     # The hot methods are written out (no helper calls): each costs well under a microsecond.
+    @property
+    def alive(self) -> bool:
+        """The writer thread still runs (False once it died or the recorder was closed)."""
+        return self._thread.is_alive()
+
     def _put(self, item: tuple) -> None:
         if len(self._q) < self._room:
             self._q.append(item)

@@ -233,6 +233,40 @@ class SitesSection(_Section):
     link_timeout_s: float = Field(5.0, gt=0, description="a peer silent this long aborts the test")
 
 
+class SafetySection(_Section):
+    """``[safety]``: the experimental site's interlocks (:mod:`rths.sites.safety`).
+
+    The targets are bounded by ``experimental.stroke_m`` and ``velocity_mps`` and by the
+    acceleration and increment here; the measured force by ``force_margin`` times
+    ``experimental.force_N`` (the site stops the test before the node's own force limit).  The
+    energy stability indicator (Galmez & Fermandois 2020) fires when the interface's loss factor
+    over ``energy_window_s`` exceeds ``energy_threshold`` with at least ``energy_min_J`` created;
+    ``rest_velocity_mps`` bounds the ramp to rest after a soft abort; ``device_watchdog_ms`` is the
+    CAN node's set-point watchdog (default: 20 periods, at least 50 ms, in real time; 1 s in lockstep).
+    """
+
+    energy: bool = Field(True, description="run the energy stability indicator every step")
+    energy_threshold: float = Field(0.2, gt=0, le=10, description="loss factor that aborts the test")
+    energy_window_s: float = Field(0.5, gt=0, le=60, description="at least one period of the first mode")
+    energy_min_J: float = Field(0.05, ge=0)
+    max_acceleration_mps2: Optional[float] = Field(None, gt=0, description="largest |a_d| of a target")
+    max_increment_m: Optional[float] = Field(None, gt=0, description="largest change of x_d in one step")
+    force_margin: float = Field(0.95, gt=0, le=1, description="the site stops at this share of force_N")
+    rest_velocity_mps: float = Field(0.01, gt=0, le=0.3, description="ramp to rest after a soft abort")
+    device_watchdog_ms: Optional[float] = Field(None, ge=0, le=60000, description="0 leaves it off")
+
+
+class SecuritySection(_Section):
+    """``[security]``: mutual TLS and access control between the sites (:mod:`rths.bus.security`).
+
+    ``certs``: the directory ``rths certs`` wrote (``<certs>/<site>/`` per site); every site then
+    opens its zenoh session with its certificate, trusts only the test's CA and enforces the
+    test's access rules, on ``tls/`` endpoints.  Unset: plain TCP on loopback.
+    """
+
+    certs: Optional[str] = None
+
+
 class TestDefinition(_Section):
     """A whole hybrid test (the sections above); :func:`load_test` reads one from TOML."""
 
@@ -244,6 +278,8 @@ class TestDefinition(_Section):
     experimental: ExperimentalSection = Field(default_factory=ExperimentalSection)
     link: LinkSection = Field(default_factory=LinkSection)
     sites: SitesSection = Field(default_factory=SitesSection)
+    safety: SafetySection = Field(default_factory=SafetySection)
+    security: SecuritySection = Field(default_factory=SecuritySection)
     #: the folder relative paths in the file are resolved against (not written back)
     base_dir: Optional[str] = Field(None, exclude=True)
 
@@ -304,6 +340,8 @@ class TestDefinition(_Section):
             changes["record.name"] = str(self.path(self.record.name).resolve())
         if self.controller.model:
             changes["controller.model"] = str(self.path(self.controller.model).resolve())
+        if self.security.certs:
+            changes["security.certs"] = str(self.path(self.security.certs).resolve())
         if self.experimental.emulator_config:
             changes["experimental.emulator_config"] = str(self.path(self.experimental.emulator_config).resolve())
         return apply_overrides(self, **changes) if changes else self

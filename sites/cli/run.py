@@ -76,6 +76,11 @@ def register(sub) -> None:
     p.add_argument("--connect", action="append", metavar="EP",
                    help="with --attach: a site's zenoh endpoint, repeatable (default: the test's [sites] listen entries)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--inject", metavar="SCENARIO@S",
+                   help="dry run of a fault, S seconds after the test starts running: kill:SITE, stop:SITE (SITE = "
+                        "numerical, experimental, emulator), cut:link, spike:link, can:drop, can:corrupt, can:flood, "
+                        "can:reboot, can:silence, diverge; summary.json says when it was detected and how the "
+                        "actuators ended")
     p.set_defaults(func=run, mode=None)
 
 
@@ -125,18 +130,26 @@ def _run_dir(root: str, name: str) -> Path:
     return path
 
 
-def start_sites(defn, run_dir: Path):
+def start_sites(defn, run_dir: Path, *, relay: bool = False):
     """Resolve endpoints and bus, write ``test.toml``, start the site processes.
 
-    Returns ``(defn, {site: Popen})``; the caller stops them.
+    ``relay``: put a link the run can cut between the numerical and the experimental site (an
+    in-process :class:`rths.sites.wan.TcpRelay` with the test's WAN profile, for fault injection)
+    instead of the ``wan`` process.  Returns ``(defn, {site: Popen})``, and with ``relay`` the
+    relay as a third item; the caller stops them.
     """
     from rths.bus.zenoh import free_port
     from rths.sites.emulator_host import die_with_parent
     from rths.sites.test_definition import apply_overrides, dump_toml
 
     link = defn.link
-    wan = bool(link.wan_delay_ms or link.wan_jitter_ms or link.wan_loss or link.wan_profile)
-    proto = "udp" if link.wan_loss else "tcp"
+    wan = bool(link.wan_delay_ms or link.wan_jitter_ms or link.wan_loss or link.wan_profile) or relay
+    if relay and link.wan_loss:
+        raise UserError("--inject cut:link / spike:link cut a TCP link; drop link.wan_loss (a datagram link)")
+    secure = bool(defn.security.certs)
+    if secure and link.wan_loss:
+        raise UserError("security.certs: TLS runs over TCP; drop link.wan_loss (a datagram link)")
+    proto = "udp" if link.wan_loss else "tls" if secure else "tcp"
     ex_port, relay_port = free_port(), free_port()
     ex_ep = [f"{proto}/127.0.0.1:{ex_port}"]
     nu_ep = [f"tcp/127.0.0.1:{free_port()}"]
@@ -145,6 +158,8 @@ def start_sites(defn, run_dir: Path):
     via = [f"{proto}/127.0.0.1:{relay_port}"] if wan else ex_ep
     defn = apply_overrides(defn.with_absolute_paths(), **{"experimental.bus": _private_bus(defn.experimental.bus)})
     data = defn.model_dump(by_alias=True)
+    if secure:
+        nu_ep = [f"tls/127.0.0.1:{nu_ep[0].rpartition(':')[2]}"]
     data["sites"]["experimental"] = {"listen": ex_ep + ([f"tcp/127.0.0.1:{free_port()}"] if proto == "udp" else []),
                                      "connect": []}
     data["sites"]["numerical"] = {"listen": nu_ep, "connect": via}
@@ -167,7 +182,14 @@ def start_sites(defn, run_dir: Path):
                                        env=env, cwd=cwd, preexec_fn=die_with_parent)
         log.close()
 
-    if wan:
+    relay_obj = None
+    if relay:
+        from rths.sites.wan import TcpRelay, WanProfile
+
+        profile = (WanProfile.load(defn.path(link.wan_profile)) if link.wan_profile else
+                   WanProfile(delay_ms=link.wan_delay_ms / 2.0, jitter_ms=link.wan_jitter_ms / 2 ** 0.5))
+        relay_obj = TcpRelay(relay_port, ex_port, profile).start()
+    elif wan:
         start("wan", [sys.executable, "-m", "rths.sites.wan", "--listen", str(relay_port), "--connect", str(ex_port)]
               + (["--udp"] if proto == "udp" else [])
               + (["--profile", str(defn.path(link.wan_profile).resolve())] if link.wan_profile else
@@ -179,10 +201,10 @@ def start_sites(defn, run_dir: Path):
     start("numerical", py + ["site", "numerical", "--test", str(test_file), "--run-dir", str(run_dir)])
     # which processes belong to this run (for the lab's operator, and for fault tests)
     (run_dir / "sites.json").write_text(json.dumps({name: p.pid for name, p in procs.items()}, indent=2))
-    return defn, procs
+    return (defn, procs, relay_obj) if relay else (defn, procs)
 
 
-def _connect(endpoints: list[str], procs: dict, run_dir: Path, timeout: float = 60.0):
+def _connect(endpoints: list[str], procs: dict, run_dir: Path, timeout: float = 60.0, extra: dict | None = None):
     """The coordinator's session to the sites; a site that dies while starting is named, with
     the last line of its log, instead of a minute of waiting."""
     from rths.bus.zenoh import open_session
@@ -197,7 +219,7 @@ def _connect(endpoints: list[str], procs: dict, run_dir: Path, timeout: float = 
                 raise LinkSilentError(f"the {name} site exited while starting (status {proc.returncode})"
                                       + (f": {last[0]}" if last else "") + f"; see {log}")
         try:
-            return open_session([], endpoints, timeout=min(2.0, max(0.2, end - time.monotonic())))
+            return open_session([], endpoints, timeout=min(2.0, max(0.2, end - time.monotonic())), extra=extra)
         except LinkSilentError:
             if time.monotonic() > end:
                 raise
@@ -295,8 +317,11 @@ def run(args) -> int:
     from rths.sites.numerical import check_numerical
     from rths.sites.test_definition import dump_toml
 
+    from rths.sites.faults import parse_injection
+
     defn = _definition(args)
     _check_output(args.json, "--json")
+    injection = parse_injection(args.inject) if args.inject else None
     if args.check:
         _, reasons = check_numerical(defn)
         reasons += check_experimental(defn)
@@ -307,7 +332,13 @@ def run(args) -> int:
         return 0
     if args.connect and not args.attach:
         raise UserError("--connect is for --attach (coordinating sites started with `rths site`)")
+    if injection is not None:
+        _check_injection(injection, defn, args.attach)
+    from rths.sites.secure import session_extra
+
+    extra = session_extra(defn, "coordinator")
     run_dir = _run_dir(args.runs_dir, defn.test.name)
+    relay = None
     if args.attach:
         procs = {}
         endpoints = args.connect or [ep for ep in defn.sites.experimental.listen + defn.sites.numerical.listen
@@ -315,16 +346,25 @@ def run(args) -> int:
         if len(endpoints) < 2:
             raise UserError("--attach: give both sites' endpoints (--connect tcp/HOST:PORT twice, or [sites] listen "
                             "entries with ports in the test definition)")
+    elif injection is not None and injection.kind in ("cut", "spike"):
+        defn, procs, relay = start_sites(defn, run_dir, relay=True)
+        endpoints = [ep for ep in defn.sites.experimental.listen if ep.startswith(("tcp/", "tls/"))][:1] + defn.sites.numerical.listen
     else:
         defn, procs = start_sites(defn, run_dir)
-        endpoints = [ep for ep in defn.sites.experimental.listen if ep.startswith("tcp/")][:1] + defn.sites.numerical.listen
+        endpoints = [ep for ep in defn.sites.experimental.listen if ep.startswith(("tcp/", "tls/"))][:1] + defn.sites.numerical.listen
     progress = _Progress(args.quiet)
     outcome = None
-    session = coordinator = live = tap = None
+    session = coordinator = live = tap = injector = None
+    actuators_probe = None
     t0 = time.monotonic()
     try:
-        session = _connect(endpoints, procs, run_dir)
+        session = _connect(endpoints, procs, run_dir, extra=extra)
         coordinator = Coordinator(defn, session, on_event=progress)
+        if injection is not None:
+            from rths.sites.faults import Injector
+
+            injector = Injector(injection, procs, coordinator, relay=relay, bus_url=defn.experimental.bus,
+                                node_ids=defn.experimental.nodes or _node_ids(defn)).start()
         if args.live:
             from rths.sites.live import LAYOUT_PATH, LiveView, WireTap
 
@@ -339,6 +379,9 @@ def run(args) -> int:
         raise
     finally:
         progress.close()
+        if injector is not None:
+            injector.close()
+            actuators_probe = _probe_actuators(defn, procs, outcome)
         if tap is not None:
             tap.close()
         if live is not None:
@@ -348,6 +391,8 @@ def run(args) -> int:
         if session is not None:
             session.close()
         codes = _stop(procs)
+        if relay is not None:
+            relay.stop()
     summary = {
         "test": defn.test.name, "mode": defn.test.mode, "rate_hz": defn.test.rate_hz,
         "state": outcome.state, "reason": outcome.reason,
@@ -358,13 +403,18 @@ def run(args) -> int:
                          "final_state": (outcome.reports.get(name) or {}).get("outcome")
                          or ("stopped" if name in ("emulator", "wan") else None)}
                   for name in procs},
-        "actuators": (outcome.reports.get("experimental") or {}).get("actuators"),
+        "actuators": (outcome.reports.get("experimental") or {}).get("actuators")
+        or (f"{actuators_probe} (read from the nodes; the experimental site did not report)" if actuators_probe else None),
+        "rest": (outcome.reports.get("experimental") or {}).get("rest"),
+        "energy": (outcome.reports.get("experimental") or {}).get("energy"),
         "link": outcome.link,
         "accepted": outcome.accepted,
         "events": outcome.events,
         "wall_s": time.monotonic() - t0,
         "run_dir": str(run_dir),
     }
+    if injection is not None:
+        summary["inject"] = _injection_summary(injection, injector, outcome, actuators_probe)
     text = json.dumps(summary, indent=2, default=str)
     (run_dir / "summary.json").write_text(text)
     if args.json:
@@ -372,6 +422,71 @@ def run(args) -> int:
     _analyze(run_dir, args.quiet)
     print(_summary_text(summary))
     return 0 if outcome.state == "completed" else 1
+
+
+def _node_ids(defn) -> list[int]:
+    from rths.sites.emulator_host import node_ids
+    from rths.sites.experimental import emulator_config
+
+    return node_ids(emulator_config(defn))
+
+
+def _check_injection(injection, defn, attach: bool) -> None:
+    """A scenario this run can carry out, or a one-line refusal before anything starts."""
+    if attach and injection.kind in ("kill", "stop", "cut", "spike"):
+        raise UserError(f"--inject {injection.scenario}: with --attach the sites are not this run's processes")
+    if injection.kind == "can" and defn.experimental.setup != "can":
+        raise UserError(f"--inject {injection.scenario}: the test's experimental setup is emulated in process; "
+                        "set experimental.setup = \"can\"")
+    if injection.target == "emulator" and not (defn.experimental.setup == "can" and defn.experimental.emulator):
+        raise UserError(f"--inject {injection.scenario}: this run starts no emulator process")
+    if injection.target == "drop" and not defn.experimental.emulator:
+        raise UserError("--inject can:drop: the emulator host drops the frames; this run starts none")
+
+
+def _probe_actuators(defn, procs: dict, outcome) -> str | None:
+    """After a fault: the nodes' device state, read over the bus (the lab's operator console),
+    when the emulator is still up; None otherwise."""
+    emu = procs.get("emulator")
+    if emu is None or emu.poll() is not None or defn.experimental.setup != "can":
+        return None
+    from rths.sites.faults import CanFaultInjector, wait_until
+
+    exp = procs.get("experimental")
+    # the experimental site ramps and holds before it leaves: read the states after that
+    if exp is not None and (outcome is None or "experimental" in outcome.reports):
+        wait_until(lambda: exp.poll() is not None, 15.0)
+    try:
+        console = CanFaultInjector(defn.experimental.bus, defn.experimental.nodes or _node_ids(defn))
+    except Exception:  # noqa: BLE001 - the probe is a convenience of the report
+        return None
+    try:
+        states = set(console.states().values())
+    finally:
+        console.close()
+    return ",".join(sorted(states))
+
+
+def _injection_summary(injection, injector, outcome, probe) -> dict:
+    """The scenario, when it was injected and detected, and by whom (coordinator clock, s)."""
+    out = {"scenario": injection.scenario, "at_s": injection.at_s, "detail": getattr(injector, "detail", None),
+           "error": getattr(injector, "error", None), "injected_at_s": None, "detected_at_s": None,
+           "detection_s": None, "detected_by": None, "device_state_after": probe}
+    t_inj = getattr(injector, "injected_at", None)
+    if t_inj is None or outcome is None:
+        return out
+    out["injected_at_s"] = round(t_inj, 4)
+    for t, site, state, detail in outcome.events:
+        if site in ("numerical", "experimental") and state in ("stopping", "finished", "gone") and t >= t_inj - 1e-3:
+            if state == "finished" and site == "numerical" and outcome.state == "completed":
+                continue
+            out["detected_at_s"], out["detection_s"] = t, round(max(0.0, t - t_inj), 4)
+            out["detected_by"] = f"{site}: {detail}" if detail else site
+            break
+    late = (outcome.loop or {}).get("late_data") or {}
+    if out["detected_at_s"] is None and outcome.state == "completed":
+        out["detected_by"] = "not a fault that ends the test" + (f" (late data: {late})" if late else "")
+    return out
 
 
 def _analyze(run_dir: Path, quiet: bool) -> None:
