@@ -381,7 +381,7 @@ def run(args) -> int:
         progress.close()
         if injector is not None:
             injector.close()
-            actuators_probe = _probe_actuators(defn, procs, outcome)
+            actuators_probe = _probe_actuators(defn, procs, outcome, injector)
         if tap is not None:
             tap.close()
         if live is not None:
@@ -404,7 +404,8 @@ def run(args) -> int:
                          or ("stopped" if name in ("emulator", "wan") else None)}
                   for name in procs},
         "actuators": (outcome.reports.get("experimental") or {}).get("actuators")
-        or (f"{actuators_probe} (read from the nodes; the experimental site did not report)" if actuators_probe else None),
+        or (f"{actuators_probe['state']} (read from the nodes; the experimental site did not report)"
+            if actuators_probe else None),
         "rest": (outcome.reports.get("experimental") or {}).get("rest"),
         "energy": (outcome.reports.get("experimental") or {}).get("energy"),
         "link": outcome.link,
@@ -444,9 +445,11 @@ def _check_injection(injection, defn, attach: bool) -> None:
         raise UserError("--inject can:drop: the emulator host drops the frames; this run starts none")
 
 
-def _probe_actuators(defn, procs: dict, outcome) -> str | None:
+def _probe_actuators(defn, procs: dict, outcome, injector) -> dict | None:
     """After a fault: the nodes' device state, read over the bus (the lab's operator console),
-    when the emulator is still up; None otherwise."""
+    when the emulator is still up.  When the experimental site is dead the nodes are watched until
+    their set-point watchdog has put them out of ACTIVE (or 5 s); returns ``{"state", "after_s"}``
+    (seconds from the injection) or None."""
     emu = procs.get("emulator")
     if emu is None or emu.poll() is not None or defn.experimental.setup != "can":
         return None
@@ -454,17 +457,24 @@ def _probe_actuators(defn, procs: dict, outcome) -> str | None:
 
     exp = procs.get("experimental")
     # the experimental site ramps and holds before it leaves: read the states after that
-    if exp is not None and (outcome is None or "experimental" in outcome.reports):
+    if exp is not None and outcome is not None and "experimental" in outcome.reports:
         wait_until(lambda: exp.poll() is not None, 15.0)
     try:
         console = CanFaultInjector(defn.experimental.bus, defn.experimental.nodes or _node_ids(defn))
     except Exception:  # noqa: BLE001 - the probe is a convenience of the report
         return None
     try:
-        states = set(console.states().values())
+        end = time.monotonic() + 5.0
+        while True:
+            states = set(console.states().values())
+            if "ACTIVE" not in states or time.monotonic() > end:
+                break
+            time.sleep(0.05)
     finally:
         console.close()
-    return ",".join(sorted(states))
+    t_inj = getattr(injector, "injected_at", None)
+    after = None if t_inj is None else round(injector.coordinator.elapsed() - t_inj, 3)
+    return {"state": ",".join(sorted(states)), "after_s": after}
 
 
 def _injection_summary(injection, injector, outcome, probe) -> dict:
@@ -476,13 +486,17 @@ def _injection_summary(injection, injector, outcome, probe) -> dict:
     if t_inj is None or outcome is None:
         return out
     out["injected_at_s"] = round(t_inj, 4)
+    out["site_stopped_s"] = None   # the experimental site began its soft stop (HOLD, ramp to rest)
     for t, site, state, detail in outcome.events:
-        if site in ("numerical", "experimental") and state in ("stopping", "finished", "gone") and t >= t_inj - 1e-3:
-            if state == "finished" and site == "numerical" and outcome.state == "completed":
-                continue
+        if site not in ("numerical", "experimental") or state not in ("stopping", "finished", "gone") or t < t_inj - 1e-3:
+            continue
+        if state == "finished" and outcome.state == "completed":
+            continue
+        if out["detected_at_s"] is None:
             out["detected_at_s"], out["detection_s"] = t, round(max(0.0, t - t_inj), 4)
             out["detected_by"] = f"{site}: {detail}" if detail else site
-            break
+        if site == "experimental" and state in ("stopping", "finished") and out["site_stopped_s"] is None:
+            out["site_stopped_s"] = round(max(0.0, t - t_inj), 4)
     late = (outcome.loop or {}).get("late_data") or {}
     if out["detected_at_s"] is None and outcome.state == "completed":
         out["detected_by"] = "not a fault that ends the test" + (f" (late data: {late})" if late else "")
