@@ -288,8 +288,6 @@ def soft_stop(site, *, velocity: float = DEFAULT_REST_VELOCITY, dt: float) -> tu
         The device state the actuators reached (``"HOLD"``, or ``"unknown (...)"`` when the
         devices do not answer) and what the ramp did.
     """
-    from rths.errors import RthsError
-
     setup = site.setup
     n_act = site.n_actuators
     start = site.command if site.command is not None else 0.0
@@ -304,14 +302,15 @@ def soft_stop(site, *, velocity: float = DEFAULT_REST_VELOCITY, dt: float) -> tu
             steps, xm = _ramp(setup, start, velocity, dt, n_act)
             ramp.ramped, ramp.steps = True, steps
             ramp.final_m = np.atleast_1d(np.asarray(xm, dtype=float)).tolist()
-    except (RthsError, TimeoutError, OSError, RuntimeError) as exc:
+    except Exception as exc:  # noqa: BLE001 - a dead node raises canopen's own errors: the stop must go on
         ramp.why_not = f"the ramp failed: {exc}"
     try:
         state = setup.hold()
-    except (RthsError, TimeoutError, OSError, RuntimeError) as exc:
-        state = f"unknown ({exc})"
-    try:
-        arm_device_watchdog(setup, 0)
-    except (RthsError, TimeoutError, OSError, RuntimeError):
-        pass
+    except Exception as exc:  # noqa: BLE001 - likewise: report the state as unknown, never crash
+        state = f"unknown ({type(exc).__name__}: {exc})"
+    if not state.startswith("unknown"):
+        try:
+            arm_device_watchdog(setup, 0)
+        except Exception:  # noqa: BLE001 - disarming is housekeeping after the test
+            pass
     return state, ramp
