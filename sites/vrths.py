@@ -1,6 +1,6 @@
 """The virtual RTHS benchmark (Silva et al. 2020) run in process, in lockstep.
 
-One *case* is one of the four partitioned structures of REFERENCE §1.3 under one ground motion,
+One *case* is one of the four partitioned structures of the benchmark (Silva et al. 2020, §2) under one ground motion,
 with one controller and one transfer-system plant (nominal or perturbed).  :func:`run_case` runs
 it and evaluates J1-J9; :func:`run_benchmark` runs the cases, the perturbed plants, and builds
 the JSON summary of ``rths benchmark vrths``.
@@ -76,7 +76,7 @@ def run_case(case: int, controller: Controller | str, record, *, rate_hz: float 
     Parameters
     ----------
     case : int
-        Benchmark case 1..4 (REFERENCE §1.3).
+        Benchmark case 1..4 (Silva et al. 2020).
     controller : Controller or str
         A designed controller (reset here) or a registered name.
     record : GroundMotion
@@ -161,6 +161,10 @@ def design_controller(name: str, dt: float, *, model=None, options: dict | None 
         options["model"] = model
     try:
         return cls(dt, **options)
+    except ValueError as exc:   # an option of the right name with a value the design cannot take
+        shown = {k: v for k, v in options.items() if k != "model"}
+        raise ValueError(f"controller {name!r} options {shown}: {exc} (check --option KEY=VALUE; "
+                         f"`rths controllers {name}` lists them)") from None
     except TypeError as exc:
         import inspect
 
