@@ -128,6 +128,9 @@ class ActorSite:
         self._commands = Inbox(session, key(test_id, "coordinator", "command"), poll=True)
         self._decode = Decoder("numerical")
         self.stop_reason: str | None = None
+        from rths.sites.safety import RecorderWatch
+
+        self._recorder_watch = RecorderWatch(recorder) if recorder is not None else None
 
     def close(self) -> None:
         for item in (self._inbox, self._commands):
@@ -345,10 +348,11 @@ class ActorSite:
             rep.state = "aborted" if getattr(local, "tripped", False) else "void"
             rep.reason = local.void_reason
             return True
-        rec = self.recorder
-        if rec is not None and not (k & 255) and not rec.alive:   # a lab does not go on unrecorded
-            rep.state, rep.reason = "aborted", f"the experimental site's recorder stopped at step {k}"
-            return True
+        if self._recorder_watch is not None and not (k & 255):   # a lab does not go on unrecorded
+            why = self._recorder_watch.check(k)
+            if why is not None:
+                rep.state, rep.reason = "aborted", why
+                return True
         if self._check_stop(k):
             rep.state, rep.reason = "aborted", self.stop_reason
             return True

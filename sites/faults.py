@@ -9,6 +9,8 @@ scenario            what is done, ``SECONDS`` after the test started running
 ==================  ===============================================================================
 ``kill:SITE``       SIGKILL to the process of ``SITE`` (``numerical``, ``experimental``, ``emulator``)
 ``stop:SITE``       SIGSTOP to it (continued after the run, so that it can be ended)
+``kill:recorder``   the experimental site's recorder (its writer thread) ends at once, as if it died
+``stop:recorder``   the same recorder stalls (writes nothing) until the site closes it
 ``cut:link``        the link between the numerical and the experimental site is cut for
                     :data:`CUT_S` (connections reset), then restored
 ``spike:link``      the link stalls for :data:`SPIKE_S` (data held, then delivered: a delay spike
@@ -25,11 +27,12 @@ scenario            what is done, ``SECONDS`` after the test started running
                     hybrid loop diverges and the energy indicator must stop it
 ==================  ===============================================================================
 
-``kill:recorder`` and ``stop:recorder`` are refused: each site records from a writer thread of its
-own process (the queue is in the loop's memory, so a separate recorder process would add a copy
-per message for no safety gain here); a recorder that stops is detected by its site, which aborts
-the test (a lab does not go on with a test it cannot record), and a killed site's file is read back
-up to its last complete chunk (:func:`rths.analysis.recording.read_recording`).
+The recorder is a writer thread in each site's process (:mod:`rths.sites.recorder`), not a process:
+``kill:recorder`` and ``stop:recorder`` act on that thread (a coordinator ``inject`` command the
+experimental site carries out).  Each site watches its recorder
+(:class:`rths.sites.safety.RecorderWatch`) and aborts the test when it died or stalled (a lab does
+not go on with a test it cannot record); what it wrote before stays readable, and a killed site's
+file is read back up to its last complete chunk (:func:`rths.analysis.recording.read_recording`).
 
 References
 ----------
@@ -56,8 +59,8 @@ __all__ = ["Injection", "parse_injection", "SCENARIOS", "Injector", "DelayedComm
 
 log = logging.getLogger(__name__)
 
-SCENARIOS = ("kill:numerical", "kill:experimental", "kill:emulator", "stop:numerical", "stop:experimental",
-             "stop:emulator", "cut:link", "spike:link", "can:drop", "can:corrupt", "can:flood", "can:reboot",
+SCENARIOS = ("kill:numerical", "kill:experimental", "kill:emulator", "kill:recorder", "stop:numerical",
+             "stop:experimental", "stop:emulator", "stop:recorder", "cut:link", "spike:link", "can:drop", "can:corrupt", "can:flood", "can:reboot",
              "can:silence", "diverge")
 #: how long ``cut:link`` keeps the link cut (s)
 CUT_S = 1.0
@@ -91,10 +94,6 @@ def parse_injection(text: str) -> Injection:
     """``SCENARIO@SECONDS`` (``kill:numerical@2.5``); :class:`UserError` names what is wrong."""
     scenario, at, seconds = text.partition("@")
     scenario = scenario.strip()
-    if scenario in ("kill:recorder", "stop:recorder"):
-        raise UserError(f"--inject {text}: the recorder is a writer thread inside each site, not a process "
-                        "(a site whose recorder stops aborts the test); kill or stop the site instead "
-                        "(kill:numerical, kill:experimental)")
     if scenario not in SCENARIOS:
         raise UserError(f"--inject {text}: unknown scenario {scenario!r}; choose one of: {', '.join(SCENARIOS)}")
     if not at:
@@ -138,6 +137,11 @@ class DelayedCommand:
 def inject_at_site(actor, body: dict, k: int) -> None:
     """The experimental site's part of a scenario (a coordinator ``inject`` command)."""
     scenario = body.get("scenario")
+    if scenario in ("kill:recorder", "stop:recorder"):
+        if actor.recorder is not None:
+            log.warning("fault injection: %s at step %d", scenario, k)
+            actor.recorder.inject_fault(scenario.partition(":")[0])
+        return
     if scenario != "diverge":
         return
     local = actor.local
@@ -308,6 +312,9 @@ class Injector:
     def _act(self) -> str:
         inj = self.injection
         kind, target = inj.kind, inj.target
+        if target == "recorder":
+            self.coordinator.command("inject", scenario=inj.scenario)
+            return "the experimental site's recorder " + ("ends" if kind == "kill" else "stalls")
         if kind in ("kill", "stop"):
             proc = self.procs.get(target)
             if proc is None:

@@ -311,7 +311,7 @@ def _run(defn, model: NumericalModel, session, watch, commands: _Commands, say, 
     missing = 0
     try:
         run = run_hybrid(sub, site, clock, progress=progress, abort=commands.abort,
-                         on_step=_recorder_hook(recorder, model, defn.dt) if recorder else None)
+                         on_step=_recorder_hook(recorder, model, defn.dt, commands) if recorder else None)
         state = "void" if run.void else "completed"
         reason = run.void_reason
         if site is not shadow:   # the measurements came a round trip after their predictions
@@ -360,11 +360,20 @@ def _predicted_site(defn, shadow, start: dict, n_steps: int):
             Periodic(defn.dt, spin=0.0, catch_up=True, start_at=start["policy"]["t0"]))
 
 
-def _recorder_hook(recorder, model: NumericalModel, dt: float):
+def _recorder_hook(recorder, model: NumericalModel, dt: float, commands=None):
     """Per step: the trial sent, the response, the measurement received (never waits on I/O)."""
     x_ref = model.x_reference
 
+    from rths.sites.safety import RecorderWatch
+
+    watch = RecorderWatch(recorder)
+
     def on_step(k, trial, xm, fm, u, response, truth):  # noqa: ARG001 - the lab records the command
+        if not (k & 255) and commands is not None and not commands.abort.is_set():   # never run unrecorded
+            why = watch.check(k)
+            if why is not None:
+                commands.abort_reason = why
+                commands.abort.set()
         t = k * dt
         recorder.log_trial(k, t, *trial)
         recorder.log_response(k, t, response, None if x_ref is None else x_ref[k])

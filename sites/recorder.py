@@ -283,6 +283,7 @@ class Recorder:
         self.written = 0          #: messages handed to the MCAP writer
         self.failed = 0           #: messages that could not be encoded (logged, skipped)
         self.high_water = 0       #: most messages waiting at once (seen by the writer)
+        self._fault: str | None = None   # an injected fault (inject_fault)
         self.context = context if context is not None else foxglove.Context()
         # compression_threads=0: compress in the writer thread, no extra thread pool on a small machine
         opts = MCAPWriteOptions(compression=comp[compression], profile=PROFILE, compression_threads=0)
@@ -310,6 +311,19 @@ class Recorder:
     def alive(self) -> bool:
         """The writer thread still runs (False once it died or the recorder was closed)."""
         return self._thread.is_alive()
+
+    @property
+    def waiting(self) -> int:
+        """Messages queued and not yet written."""
+        return len(self._q)
+
+    def inject_fault(self, kind: str) -> None:
+        """Fault injection (``rths run --inject kill:recorder`` / ``stop:recorder``): the writer
+        thread ends at once, as if it had died (``"kill"``), or stalls (``"stop"``) until
+        :meth:`close`.  What it wrote before stays readable."""
+        if kind not in ("kill", "stop"):
+            raise ValueError(f"recorder fault must be 'kill' or 'stop', got {kind!r}")
+        self._fault = kind
 
     def _put(self, item: tuple) -> None:
         if len(self._q) < self._room:
@@ -389,6 +403,11 @@ class Recorder:
         last_flush = time.monotonic()
         pending = 0
         while True:
+            if self._fault == "kill":
+                return
+            if self._fault == "stop":
+                self._stop.wait(0.05)
+                continue
             stopping = self._stop.is_set()
             n = 0
             self.high_water = max(self.high_water, len(q))
@@ -439,6 +458,8 @@ class Recorder:
             return
         self._closed = True
         self._room = 0
+        if self._fault == "stop":   # a stalled writer drains what it can before the footer
+            self._fault = None
         self._stop.set()
         self._thread.join()
         self._writer.close()

@@ -47,7 +47,7 @@ from rths.sites.base import NO_DEADLINE
 from rths.sites.hybrid import TargetLimits
 
 __all__ = ["SafetySupervisor", "soft_stop", "arm_device_watchdog", "device_watchdog_ms", "RestRamp",
-           "DEFAULT_REST_VELOCITY"]
+           "RecorderWatch", "DEFAULT_REST_VELOCITY"]
 
 #: velocity of the ramp to rest after a soft abort (m/s): 7 mm of stroke in 0.7 s
 DEFAULT_REST_VELOCITY = 0.01
@@ -96,6 +96,34 @@ def arm_device_watchdog(setup, milliseconds: int) -> bool:
         except Exception as exc:  # noqa: BLE001 - canopen's SDO errors are not ours: one line
             raise ProtocolError(f"node {nid} refused its set-point watchdog 0x1400.5 = {milliseconds} ms: {exc}") from None
     return True
+
+
+class RecorderWatch:
+    """Is the site's recorder still writing?  A lab does not go on with a test it cannot record.
+
+    :meth:`check` is cheap (called every few hundred steps from the loop): the writer thread
+    must be alive, and while messages wait it must have written some within ``stall_s``.
+    """
+
+    def __init__(self, recorder, stall_s: float = 1.0) -> None:
+        self.recorder = recorder
+        self.stall_s = float(stall_s)
+        self._written = recorder.written
+        self._since = time.monotonic()
+
+    def check(self, k: int) -> str | None:
+        """None while the recorder works, else why the test must stop."""
+        rec = self.recorder
+        if not rec.alive:
+            return f"the {rec.site} site's recorder stopped at step {k} (its writer thread is gone)"
+        now = time.monotonic()
+        if rec.written != self._written or not rec.waiting:
+            self._written, self._since = rec.written, now
+            return None
+        if now - self._since > self.stall_s:
+            return (f"the {rec.site} site's recorder wrote nothing for {now - self._since:.1f} s at step {k} "
+                    f"({rec.waiting} messages waiting)")
+        return None
 
 
 class SafetySupervisor:

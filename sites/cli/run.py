@@ -76,11 +76,11 @@ def register(sub) -> None:
     p.add_argument("--connect", action="append", metavar="EP",
                    help="with --attach: a site's zenoh endpoint, repeatable (default: the test's [sites] listen entries)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.add_argument("--inject", metavar="SCENARIO@S",
+    p.add_argument("--inject", metavar="SCENARIO@S", action="append",
                    help="dry run of a fault, S seconds after the test starts running: kill:SITE, stop:SITE (SITE = "
                         "numerical, experimental, emulator), cut:link, spike:link, can:drop, can:corrupt, can:flood, "
                         "can:reboot, can:silence, diverge; summary.json says when it was detected and how the "
-                        "actuators ended")
+                        "actuators ended (repeatable: several faults in one run)")
     p.set_defaults(func=run, mode=None)
 
 
@@ -363,7 +363,7 @@ def run(args) -> int:
         return done
     defn = _definition(args)
     _check_output(args.json, "--json")
-    injection = parse_injection(args.inject) if args.inject else None
+    injections = [parse_injection(text) for text in args.inject or []]
     if args.check:
         _, reasons = check_numerical(defn)
         reasons += check_experimental(defn)
@@ -374,7 +374,7 @@ def run(args) -> int:
         return 0
     if args.connect and not args.attach:
         raise UserError("--connect is for --attach (coordinating sites started with `rths site`)")
-    if injection is not None:
+    for injection in injections:
         _check_injection(injection, defn, args.attach)
     from rths.sites.secure import session_extra
 
@@ -388,7 +388,7 @@ def run(args) -> int:
         if len(endpoints) < 2:
             raise UserError("--attach: give both sites' endpoints (--connect tcp/HOST:PORT twice, or [sites] listen "
                             "entries with ports in the test definition)")
-    elif injection is not None and injection.kind in ("cut", "spike"):
+    elif any(inj.kind in ("cut", "spike") for inj in injections):
         defn, procs, relay = start_sites(defn, run_dir, relay=True)
         endpoints = [ep for ep in defn.sites.experimental.listen if ep.startswith(("tcp/", "tls/"))][:1] + defn.sites.numerical.listen
     else:
@@ -396,17 +396,19 @@ def run(args) -> int:
         endpoints = [ep for ep in defn.sites.experimental.listen if ep.startswith(("tcp/", "tls/"))][:1] + defn.sites.numerical.listen
     progress = _Progress(args.quiet)
     outcome = None
-    session = coordinator = live = tap = injector = None
+    session = coordinator = live = tap = None
+    injectors: list = []
     actuators_probe = None
     t0 = time.monotonic()
     try:
         session = _connect(endpoints, procs, run_dir, extra=extra)
         coordinator = Coordinator(defn, session, on_event=progress)
-        if injection is not None:
+        if injections:
             from rths.sites.faults import Injector
 
-            injector = Injector(injection, procs, coordinator, relay=relay, bus_url=defn.experimental.bus,
-                                node_ids=defn.experimental.nodes or _node_ids(defn)).start()
+            nodes = defn.experimental.nodes or _node_ids(defn) if defn.experimental.setup == "can" else []
+            injectors = [Injector(inj, procs, coordinator, relay=relay, bus_url=defn.experimental.bus,
+                                  node_ids=nodes).start() for inj in injections]
         if args.live:
             from rths.sites.live import LAYOUT_PATH, LiveView, WireTap
 
@@ -421,9 +423,10 @@ def run(args) -> int:
         raise
     finally:
         progress.close()
-        if injector is not None:
-            injector.close()
-            actuators_probe = _probe_actuators(defn, procs, outcome, injector)
+        if injectors:   # the nodes' state first: a stopped site is continued only after
+            actuators_probe = _probe_actuators(defn, procs, outcome, injectors[0])
+            for injector in injectors:
+                injector.close()
         if tap is not None:
             tap.close()
         if live is not None:
@@ -456,8 +459,11 @@ def run(args) -> int:
         "wall_s": time.monotonic() - t0,
         "run_dir": str(run_dir),
     }
-    if injection is not None:
-        summary["inject"] = _injection_summary(injection, injector, outcome, actuators_probe)
+    if injectors:
+        rows = [_injection_summary(inj.injection, inj, outcome, actuators_probe) for inj in injectors]
+        summary["inject"] = rows[0]
+        if len(rows) > 1:
+            summary["injections"] = rows
     text = json.dumps(summary, indent=2, default=str)
     (run_dir / "summary.json").write_text(text)
     if args.json:

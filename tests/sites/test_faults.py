@@ -37,6 +37,8 @@ EXPECT = {
     "can:reboot": ({"aborted"}, ("DISABLED", "HOLD"), 2.0),     # boot-up mid-test: it lost its state
     "cut:link": ({"aborted"}, ("HOLD",), 3.0),
     "diverge": ({"aborted", "void"}, ("HOLD",), 15.0),          # the energy indicator
+    "kill:recorder": ({"aborted"}, ("HOLD",), 2.0),             # checked every 256 steps
+    "stop:recorder": ({"aborted"}, ("HOLD",), 3.0),             # nothing written for 1 s
 }
 
 

@@ -138,7 +138,7 @@ def test_safety_and_security_fields_are_checked():
 
 @pytest.mark.parametrize("text, message", [
     ("kill:numerical", "give the time too"), ("boom@1", "unknown scenario"), ("kill:numerical@x", "not a number"),
-    ("diverge@-1", ">= 0"), ("kill:recorder@1", "writer thread")])
+    ("diverge@-1", ">= 0"), ("kill:wan@1", "unknown scenario")])
 def test_bad_injections_are_one_line(text, message):
     with pytest.raises(UserError, match=message):
         parse_injection(text)
