@@ -169,7 +169,6 @@ def serve_experimental(defn: TestDefinition, *, listen: list[str], connect: list
     from rths.sites.secure import site_session
 
     session = site_session(defn, "experimental", listen, connect, timeout=start_timeout, peers=0)
-    token = session.liveliness().declare_token(key(test_id, "experimental", "alive"))
     status = session.declare_publisher(key(test_id, "experimental", "status"))
     commands = Inbox(session, key(test_id, "coordinator", "command"))
     watch = LivelinessWatch(session, test_id, poll=True)
@@ -180,6 +179,9 @@ def serve_experimental(defn: TestDefinition, *, listen: list[str], connect: list
     probe_pub = session.declare_publisher(key(test_id, "experimental", "probe"))
     probe_sub = session.declare_subscriber(key(test_id, "numerical", "probe"),
                                            lambda sample: probe_pub.put(sample.payload.to_bytes()))
+    # the token last: a coordinator that sees it must find the subscriptions declared already
+    # (declarations reach a peer in order), or its proposal would be lost and the run hang
+    token = session.liveliness().declare_token(key(test_id, "experimental", "alive"))
 
     def say(body: dict) -> None:
         status.put(encode_control(STATUS, 0, 0, {"site": "experimental", **body}))

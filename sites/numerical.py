@@ -155,11 +155,13 @@ def serve_numerical(defn: TestDefinition, *, listen: list[str], connect: list[st
     from rths.sites.secure import site_session
 
     session = site_session(defn, "numerical", listen, connect, timeout=start_timeout)
-    token = session.liveliness().declare_token(key(test_id, "numerical", "alive"))
     status = session.declare_publisher(key(test_id, "numerical", "status"))
     commands = _Commands()
     sub = session.declare_subscriber(key(test_id, "coordinator", "command"),
                                      lambda sample: commands(sample.payload.to_bytes()))
+    # the token last: a coordinator that sees it must find the command subscription declared
+    # already (declarations reach a peer in order), or its proposal would be lost and the run hang
+    token = session.liveliness().declare_token(key(test_id, "numerical", "alive"))
     watch = LivelinessWatch(session, test_id)
     model = None
     code = 1
