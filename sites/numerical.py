@@ -152,12 +152,16 @@ def serve_numerical(defn: TestDefinition, *, listen: list[str], connect: list[st
     Returns the process exit status: 0 when the test completed, 1 otherwise.
     """
     test_id = defn.test.name
-    session = open_session(listen, connect, timeout=start_timeout)
-    token = session.liveliness().declare_token(key(test_id, "numerical", "alive"))
+    from rths.sites.secure import site_session
+
+    session = site_session(defn, "numerical", listen, connect, timeout=start_timeout)
     status = session.declare_publisher(key(test_id, "numerical", "status"))
     commands = _Commands()
     sub = session.declare_subscriber(key(test_id, "coordinator", "command"),
                                      lambda sample: commands(sample.payload.to_bytes()))
+    # the token last: a coordinator that sees it must find the command subscription declared
+    # already (declarations reach a peer in order), or its proposal would be lost and the run hang
+    token = session.liveliness().declare_token(key(test_id, "numerical", "alive"))
     watch = LivelinessWatch(session, test_id)
     model = None
     code = 1
@@ -309,7 +313,7 @@ def _run(defn, model: NumericalModel, session, watch, commands: _Commands, say, 
     missing = 0
     try:
         run = run_hybrid(sub, site, clock, progress=progress, abort=commands.abort,
-                         on_step=_recorder_hook(recorder, model, defn.dt) if recorder else None)
+                         on_step=_recorder_hook(recorder, model, defn.dt, commands) if recorder else None)
         state = "void" if run.void else "completed"
         reason = run.void_reason
         if site is not shadow:   # the measurements came a round trip after their predictions
@@ -358,11 +362,20 @@ def _predicted_site(defn, shadow, start: dict, n_steps: int):
             Periodic(defn.dt, spin=0.0, catch_up=True, start_at=start["policy"]["t0"]))
 
 
-def _recorder_hook(recorder, model: NumericalModel, dt: float):
+def _recorder_hook(recorder, model: NumericalModel, dt: float, commands=None):
     """Per step: the trial sent, the response, the measurement received (never waits on I/O)."""
     x_ref = model.x_reference
 
+    from rths.sites.safety import RecorderWatch
+
+    watch = RecorderWatch(recorder)
+
     def on_step(k, trial, xm, fm, u, response, truth):  # noqa: ARG001 - the lab records the command
+        if not (k & 255) and commands is not None and not commands.abort.is_set():   # never run unrecorded
+            why = watch.check(k)
+            if why is not None:
+                commands.abort_reason = why
+                commands.abort.set()
         t = k * dt
         recorder.log_trial(k, t, *trial)
         recorder.log_response(k, t, response, None if x_ref is None else x_ref[k])

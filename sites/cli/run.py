@@ -76,6 +76,11 @@ def register(sub) -> None:
     p.add_argument("--connect", action="append", metavar="EP",
                    help="with --attach: a site's zenoh endpoint, repeatable (default: the test's [sites] listen entries)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--inject", metavar="SCENARIO@S", action="append",
+                   help="dry run of a fault, S seconds after the test starts running: kill:SITE, stop:SITE (SITE = "
+                        "numerical, experimental, emulator), cut:link, spike:link, can:drop, can:corrupt, can:flood, "
+                        "can:reboot, can:silence, diverge; summary.json says when it was detected and how the "
+                        "actuators ended (repeatable: several faults in one run)")
     p.set_defaults(func=run, mode=None)
 
 
@@ -125,18 +130,26 @@ def _run_dir(root: str, name: str) -> Path:
     return path
 
 
-def start_sites(defn, run_dir: Path):
+def start_sites(defn, run_dir: Path, *, relay: bool = False):
     """Resolve endpoints and bus, write ``test.toml``, start the site processes.
 
-    Returns ``(defn, {site: Popen})``; the caller stops them.
+    ``relay``: put a link the run can cut between the numerical and the experimental site (an
+    in-process :class:`rths.sites.wan.TcpRelay` with the test's WAN profile, for fault injection)
+    instead of the ``wan`` process.  Returns ``(defn, {site: Popen})``, and with ``relay`` the
+    relay as a third item; the caller stops them.
     """
     from rths.bus.zenoh import free_port
     from rths.sites.emulator_host import die_with_parent
     from rths.sites.test_definition import apply_overrides, dump_toml
 
     link = defn.link
-    wan = bool(link.wan_delay_ms or link.wan_jitter_ms or link.wan_loss or link.wan_profile)
-    proto = "udp" if link.wan_loss else "tcp"
+    wan = bool(link.wan_delay_ms or link.wan_jitter_ms or link.wan_loss or link.wan_profile) or relay
+    if relay and link.wan_loss:
+        raise UserError("--inject cut:link / spike:link cut a TCP link; drop link.wan_loss (a datagram link)")
+    secure = bool(defn.security.certs)
+    if secure and link.wan_loss:
+        raise UserError("security.certs: TLS runs over TCP; drop link.wan_loss (a datagram link)")
+    proto = "udp" if link.wan_loss else "tls" if secure else "tcp"
     ex_port, relay_port = free_port(), free_port()
     ex_ep = [f"{proto}/127.0.0.1:{ex_port}"]
     nu_ep = [f"tcp/127.0.0.1:{free_port()}"]
@@ -145,6 +158,8 @@ def start_sites(defn, run_dir: Path):
     via = [f"{proto}/127.0.0.1:{relay_port}"] if wan else ex_ep
     defn = apply_overrides(defn.with_absolute_paths(), **{"experimental.bus": _private_bus(defn.experimental.bus)})
     data = defn.model_dump(by_alias=True)
+    if secure:
+        nu_ep = [f"tls/127.0.0.1:{nu_ep[0].rpartition(':')[2]}"]
     data["sites"]["experimental"] = {"listen": ex_ep + ([f"tcp/127.0.0.1:{free_port()}"] if proto == "udp" else []),
                                      "connect": []}
     data["sites"]["numerical"] = {"listen": nu_ep, "connect": via}
@@ -167,7 +182,14 @@ def start_sites(defn, run_dir: Path):
                                        env=env, cwd=cwd, preexec_fn=die_with_parent)
         log.close()
 
-    if wan:
+    relay_obj = None
+    if relay:
+        from rths.sites.wan import TcpRelay, WanProfile
+
+        profile = (WanProfile.load(defn.path(link.wan_profile)) if link.wan_profile else
+                   WanProfile(delay_ms=link.wan_delay_ms / 2.0, jitter_ms=link.wan_jitter_ms / 2 ** 0.5))
+        relay_obj = TcpRelay(relay_port, ex_port, profile).start()
+    elif wan:
         start("wan", [sys.executable, "-m", "rths.sites.wan", "--listen", str(relay_port), "--connect", str(ex_port)]
               + (["--udp"] if proto == "udp" else [])
               + (["--profile", str(defn.path(link.wan_profile).resolve())] if link.wan_profile else
@@ -179,10 +201,10 @@ def start_sites(defn, run_dir: Path):
     start("numerical", py + ["site", "numerical", "--test", str(test_file), "--run-dir", str(run_dir)])
     # which processes belong to this run (for the lab's operator, and for fault tests)
     (run_dir / "sites.json").write_text(json.dumps({name: p.pid for name, p in procs.items()}, indent=2))
-    return defn, procs
+    return (defn, procs, relay_obj) if relay else (defn, procs)
 
 
-def _connect(endpoints: list[str], procs: dict, run_dir: Path, timeout: float = 60.0):
+def _connect(endpoints: list[str], procs: dict, run_dir: Path, timeout: float = 60.0, extra: dict | None = None):
     """The coordinator's session to the sites; a site that dies while starting is named, with
     the last line of its log, instead of a minute of waiting."""
     from rths.bus.zenoh import open_session
@@ -197,7 +219,7 @@ def _connect(endpoints: list[str], procs: dict, run_dir: Path, timeout: float = 
                 raise LinkSilentError(f"the {name} site exited while starting (status {proc.returncode})"
                                       + (f": {last[0]}" if last else "") + f"; see {log}")
         try:
-            return open_session([], endpoints, timeout=min(2.0, max(0.2, end - time.monotonic())))
+            return open_session([], endpoints, timeout=min(2.0, max(0.2, end - time.monotonic())), extra=extra)
         except LinkSilentError:
             if time.monotonic() > end:
                 raise
@@ -305,6 +327,9 @@ def _experiment(args) -> int | None:
     kind = experiment_kind(data)
     if kind is None:
         return None
+    if getattr(args, "inject", None):
+        raise UserError(f"--inject: {args.test} is a {kind} experiment run in one process; fault injection needs the "
+                        "distributed sites (an RTHS test definition)")
     if args.check:
         print(f"rths run --check: {args.test} is a {kind} experiment (rths benchmark {kind} checks it as it runs)",
               file=sys.stderr)
@@ -331,11 +356,14 @@ def run(args) -> int:
     from rths.sites.numerical import check_numerical
     from rths.sites.test_definition import dump_toml
 
+    from rths.sites.faults import parse_injection
+
     done = _experiment(args)
     if done is not None:
         return done
     defn = _definition(args)
     _check_output(args.json, "--json")
+    injections = [parse_injection(text) for text in args.inject or []]
     if args.check:
         _, reasons = check_numerical(defn)
         reasons += check_experimental(defn)
@@ -346,7 +374,13 @@ def run(args) -> int:
         return 0
     if args.connect and not args.attach:
         raise UserError("--connect is for --attach (coordinating sites started with `rths site`)")
+    for injection in injections:
+        _check_injection(injection, defn, args.attach)
+    from rths.sites.secure import session_extra
+
+    extra = session_extra(defn, "coordinator")
     run_dir = _run_dir(args.runs_dir, defn.test.name)
+    relay = None
     if args.attach:
         procs = {}
         endpoints = args.connect or [ep for ep in defn.sites.experimental.listen + defn.sites.numerical.listen
@@ -354,16 +388,27 @@ def run(args) -> int:
         if len(endpoints) < 2:
             raise UserError("--attach: give both sites' endpoints (--connect tcp/HOST:PORT twice, or [sites] listen "
                             "entries with ports in the test definition)")
+    elif any(inj.kind in ("cut", "spike") for inj in injections):
+        defn, procs, relay = start_sites(defn, run_dir, relay=True)
+        endpoints = [ep for ep in defn.sites.experimental.listen if ep.startswith(("tcp/", "tls/"))][:1] + defn.sites.numerical.listen
     else:
         defn, procs = start_sites(defn, run_dir)
-        endpoints = [ep for ep in defn.sites.experimental.listen if ep.startswith("tcp/")][:1] + defn.sites.numerical.listen
+        endpoints = [ep for ep in defn.sites.experimental.listen if ep.startswith(("tcp/", "tls/"))][:1] + defn.sites.numerical.listen
     progress = _Progress(args.quiet)
     outcome = None
     session = coordinator = live = tap = None
+    injectors: list = []
+    actuators_probe = None
     t0 = time.monotonic()
     try:
-        session = _connect(endpoints, procs, run_dir)
+        session = _connect(endpoints, procs, run_dir, extra=extra)
         coordinator = Coordinator(defn, session, on_event=progress)
+        if injections:
+            from rths.sites.faults import Injector
+
+            nodes = defn.experimental.nodes or _node_ids(defn) if defn.experimental.setup == "can" else []
+            injectors = [Injector(inj, procs, coordinator, relay=relay, bus_url=defn.experimental.bus,
+                                  node_ids=nodes).start() for inj in injections]
         if args.live:
             from rths.sites.live import LAYOUT_PATH, LiveView, WireTap
 
@@ -378,6 +423,10 @@ def run(args) -> int:
         raise
     finally:
         progress.close()
+        if injectors:   # the nodes' state first: a stopped site is continued only after
+            actuators_probe = _probe_actuators(defn, procs, outcome, injectors[0])
+            for injector in injectors:
+                injector.close()
         if tap is not None:
             tap.close()
         if live is not None:
@@ -387,6 +436,8 @@ def run(args) -> int:
         if session is not None:
             session.close()
         codes = _stop(procs)
+        if relay is not None:
+            relay.stop()
     summary = {
         "test": defn.test.name, "mode": defn.test.mode, "rate_hz": defn.test.rate_hz,
         "state": outcome.state, "reason": outcome.reason,
@@ -397,13 +448,22 @@ def run(args) -> int:
                          "final_state": (outcome.reports.get(name) or {}).get("outcome")
                          or ("stopped" if name in ("emulator", "wan") else None)}
                   for name in procs},
-        "actuators": (outcome.reports.get("experimental") or {}).get("actuators"),
+        "actuators": (outcome.reports.get("experimental") or {}).get("actuators")
+        or (f"{actuators_probe['state']} (read from the nodes; the experimental site did not report)"
+            if actuators_probe else None),
+        "rest": (outcome.reports.get("experimental") or {}).get("rest"),
+        "energy": (outcome.reports.get("experimental") or {}).get("energy"),
         "link": outcome.link,
         "accepted": outcome.accepted,
         "events": outcome.events,
         "wall_s": time.monotonic() - t0,
         "run_dir": str(run_dir),
     }
+    if injectors:
+        rows = [_injection_summary(inj.injection, inj, outcome, actuators_probe) for inj in injectors]
+        summary["inject"] = rows[0]
+        if len(rows) > 1:
+            summary["injections"] = rows
     text = json.dumps(summary, indent=2, default=str)
     (run_dir / "summary.json").write_text(text)
     if args.json:
@@ -411,6 +471,84 @@ def run(args) -> int:
     _analyze(run_dir, args.quiet)
     print(_summary_text(summary))
     return 0 if outcome.state == "completed" else 1
+
+
+def _node_ids(defn) -> list[int]:
+    from rths.sites.emulator_host import node_ids
+    from rths.sites.experimental import emulator_config
+
+    return node_ids(emulator_config(defn))
+
+
+def _check_injection(injection, defn, attach: bool) -> None:
+    """A scenario this run can carry out, or a one-line refusal before anything starts."""
+    if attach and injection.kind in ("kill", "stop", "cut", "spike"):
+        raise UserError(f"--inject {injection.scenario}: with --attach the sites are not this run's processes")
+    if injection.kind == "can" and defn.experimental.setup != "can":
+        raise UserError(f"--inject {injection.scenario}: the test's experimental setup is emulated in process; "
+                        "set experimental.setup = \"can\"")
+    if injection.target == "emulator" and not (defn.experimental.setup == "can" and defn.experimental.emulator):
+        raise UserError(f"--inject {injection.scenario}: this run starts no emulator process")
+    if injection.target == "drop" and not defn.experimental.emulator:
+        raise UserError("--inject can:drop: the emulator host drops the frames; this run starts none")
+
+
+def _probe_actuators(defn, procs: dict, outcome, injector) -> dict | None:
+    """After a fault: the nodes' device state, read over the bus (the lab's operator console),
+    when the emulator is still up.  When the experimental site is dead the nodes are watched until
+    their set-point watchdog has put them out of ACTIVE (or 5 s); returns ``{"state", "after_s"}``
+    (seconds from the injection) or None."""
+    emu = procs.get("emulator")
+    if emu is None or emu.poll() is not None or defn.experimental.setup != "can":
+        return None
+    from rths.sites.faults import CanFaultInjector, wait_until
+
+    exp = procs.get("experimental")
+    # the experimental site ramps and holds before it leaves: read the states after that
+    if exp is not None and outcome is not None and "experimental" in outcome.reports:
+        wait_until(lambda: exp.poll() is not None, 15.0)
+    try:
+        console = CanFaultInjector(defn.experimental.bus, defn.experimental.nodes or _node_ids(defn))
+    except Exception:  # noqa: BLE001 - the probe is a convenience of the report
+        return None
+    try:
+        end = time.monotonic() + 5.0
+        while True:
+            states = set(console.states().values())
+            if "ACTIVE" not in states or time.monotonic() > end:
+                break
+            time.sleep(0.05)
+    finally:
+        console.close()
+    t_inj = getattr(injector, "injected_at", None)
+    after = None if t_inj is None else round(injector.coordinator.elapsed() - t_inj, 3)
+    return {"state": ",".join(sorted(states)), "after_s": after}
+
+
+def _injection_summary(injection, injector, outcome, probe) -> dict:
+    """The scenario, when it was injected and detected, and by whom (coordinator clock, s)."""
+    out = {"scenario": injection.scenario, "at_s": injection.at_s, "detail": getattr(injector, "detail", None),
+           "error": getattr(injector, "error", None), "injected_at_s": None, "detected_at_s": None,
+           "detection_s": None, "detected_by": None, "device_state_after": probe}
+    t_inj = getattr(injector, "injected_at", None)
+    if t_inj is None or outcome is None:
+        return out
+    out["injected_at_s"] = round(t_inj, 4)
+    out["site_stopped_s"] = None   # the experimental site began its soft stop (HOLD, ramp to rest)
+    for t, site, state, detail in outcome.events:
+        if site not in ("numerical", "experimental") or state not in ("stopping", "finished", "gone") or t < t_inj - 1e-3:
+            continue
+        if state == "finished" and outcome.state == "completed":
+            continue
+        if out["detected_at_s"] is None:
+            out["detected_at_s"], out["detection_s"] = t, round(max(0.0, t - t_inj), 4)
+            out["detected_by"] = f"{site}: {detail}" if detail else site
+        if site == "experimental" and state in ("stopping", "finished") and out["site_stopped_s"] is None:
+            out["site_stopped_s"] = round(max(0.0, t - t_inj), 4)
+    late = (outcome.loop or {}).get("late_data") or {}
+    if out["detected_at_s"] is None and outcome.state == "completed":
+        out["detected_by"] = "not a fault that ends the test" + (f" (late data: {late})" if late else "")
+    return out
 
 
 def _analyze(run_dir: Path, quiet: bool) -> None:
