@@ -285,6 +285,12 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "recorder_cost.json"))
     args = ap.parse_args(argv)
     designs = ["none", "mcap-thread", "foxglove-loop", "protobuf-loop", "recorder"]
+    try:   # protobuf is not an rths dependency: the design that needs it is measured where it is installed
+        import google.protobuf  # noqa: F401
+    except ImportError:
+        designs.remove("protobuf-loop")
+        print("protobuf is not installed: the protobuf-loop design is skipped (pip install protobuf)",
+              file=sys.stderr, flush=True)
     out = {"machine": platform.node(), "cpus": os.cpu_count(), "load_avg_at_start": os.getloadavg(),
            "date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
            "messages_per_step": 4, "rate_hz": args.rate, "rounds": args.rounds, "segment_s": args.segment}

@@ -236,6 +236,10 @@ class AdaptiveTimeSeries(Controller):
         self.u_prev = u
         return u
 
+    def internals(self) -> dict:
+        """The adapted inverse coefficients."""
+        return {"a": list(self.a)}
+
 
 def inverse_polynomial_fit(model, order: int = 3, f_max: float = 20.0, n: int = 80,
                            hold_dt: float | None = None) -> list[float]:
@@ -363,3 +367,7 @@ class AdaptiveModelBased(Controller):
         u = a[0] * d[0] + a[1] * d[1] + a[2] * d[2] + a[3] * d[3]
         self.u_prev = u
         return u
+
+    def internals(self) -> dict:
+        """The adapted inverse coefficients."""
+        return {"a": list(self.a)}

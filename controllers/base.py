@@ -61,6 +61,19 @@ class Controller(ABC):
     def step(self, xd, xm, fm, vd=None, ad=None):
         """Return the actuator command for this sample."""
 
+    def internals(self) -> dict:
+        """What the controller holds after the last step that a lab wants recorded.
+
+        Returns
+        -------
+        dict
+            Names to numbers or short arrays (feedforward and feedback parts, adapted
+            parameters, estimated delay); empty for a controller with nothing to show.  The
+            experimental site records it on the ``controller`` channel every step, so keep it
+            cheap: attributes the step already computed, no new arithmetic.
+        """
+        return {}
+
 
 def register(cls: type[Controller]) -> type[Controller]:
     """Class decorator: add a controller to :data:`CONTROLLERS` under its ``name``."""

@@ -245,6 +245,10 @@ class AdaptiveHorizon:
     def _refresh_predictor(self) -> None:
         raise NotImplementedError
 
+    def internals(self) -> dict:
+        """The prediction horizon (s) the adaptation has reached."""
+        return {"tau_s": self.tau}
+
     def _adapt_horizon(self, xm) -> None:
         """One sample of adaptation; call before pushing the new target into ``hist``."""
         h = self.hist

@@ -547,6 +547,7 @@ class ModelBasedFFFB(Controller):
         if self.adaptation is not None:
             self.adaptation.reset()
         self._xd1 = self._xd2 = 0.0
+        self._u_ff = self._u_fb = 0.0
 
     def _deviation(self, xd, xm, fm):
         return xm - xd
@@ -558,12 +559,20 @@ class ModelBasedFFFB(Controller):
             u = self.ff.step(xd, vd, ad)
         else:
             u = self.ff.step(ad_.step(xd, xm - xd), vd, ad)
+        self._u_ff = u
         if self.fb is not None:
-            u_fb = self.fb.step(dev)
+            u_fb = self._u_fb = self.fb.step(dev)
             if ad_ is not None:
                 ad_.record_feedback(u_fb)
             u += u_fb
         return u
+
+    def internals(self) -> dict:
+        """The feedforward and feedback parts of the last command and the adapted parameters."""
+        out = {"u_ff": self._u_ff, "u_fb": self._u_fb}
+        if self.adaptation is not None:
+            out["theta"] = list(self.adaptation.theta)
+        return out
 
 
 @register

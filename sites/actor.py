@@ -132,6 +132,8 @@ class ActorSite:
         from rths.sites.safety import RecorderWatch
 
         self._recorder_watch = RecorderWatch(recorder) if recorder is not None else None
+        # a controller without internals (or one from outside rths) costs the record nothing
+        self._internals = getattr(getattr(local, "controller", None), "internals", dict)
 
     def close(self) -> None:
         for item in (self._inbox, self._commands):
@@ -157,6 +159,7 @@ class ActorSite:
         self._seq = 0
         self._daq_sent_ns: dict[int, int] = {}
         self._lat: list[float] = []
+        self._stale: list[tuple[int, float]] = []
         serve = {"lockstep": self._serve_lockstep, "realtime": self._serve_realtime,
                  "predicted": self._serve_realtime, "continuous": self._serve_continuous}[policy.name]
         rep = self._rep
@@ -228,6 +231,8 @@ class ActorSite:
             elif buffer is None:
                 self._drain(k)
                 chosen = self._trials.pop(k, None) or self._await_before_tick(k, clock)
+                while self._stale:
+                    targets.fill(*self._stale.pop())
             else:
                 self._drain(k, buffer)
                 # released when due by this step's tick (the command leaves before the tick)
@@ -251,10 +256,9 @@ class ActorSite:
                     break
                 if chosen is not None and chosen.k == k:
                     xd, vd, ad = _values(chosen, True)
-                else:  # the rates of the extrapolated command, from the commands themselves
+                else:
                     xd = cmd
-                    vd = (cmd - history[-1][0]) / clock.period if history else 0.0
-                    ad = (vd - history[-1][1]) / clock.period if history else 0.0
+                    vd, ad = _predicted_rates(cmd, history, clock.period)
             predicted = chosen is None or chosen.k != k
             rep.predicted_steps += predicted
             history.append((xd, vd, ad))
@@ -376,7 +380,10 @@ class ActorSite:
             return
         self._last_seq = msg.seq
         if msg.k < k:
-            self._rep.late_targets += 1   # its step already ran on a prediction: stale, dropped
+            # its step already ran on a prediction: never applied, but still the best node for
+            # extrapolating the steps after it (a gap would make the targets hold instead)
+            self._rep.late_targets += 1
+            self._stale.append((msg.k, msg.xd[0]))
             return
         sent = self._daq_sent_ns.pop(msg.k - 2, None)   # trial k+1 answers daq k-1
         if sent is not None:
@@ -413,14 +420,19 @@ class ActorSite:
         """Real time: poll for trial ``k`` until shortly before its tick (the command must leave)."""
         guard = min(100e-6, clock.period / 8)
         until = clock.next_tick() - guard
-        get = self._inbox.try_get
-        while time.monotonic() < until:
+        spin_from = until - clock.spin
+        get, now, sleep = self._inbox.try_get, time.monotonic, time.sleep
+        while (t := now()) < until:
             data = get()
             if data is not None:
                 self._take(data, k)
                 trial = self._trials.pop(k, None)
                 if trial is not None:
                     return trial
+            elif t < spin_from:
+                # not yet in the clock's spin window: give the core to the numerical site (on a
+                # 2-core machine it is the process that produces this trial)
+                sleep(50e-6)
         return None
 
     def _check_stop(self, k: int) -> bool:
@@ -466,6 +478,26 @@ class ActorSite:
             rec.log_daq(k, t + dt, xm, fm, truth[0], truth[1])
         if realtime:
             rec.log_timing(k, t, lateness, self.local.latency, self.local.late, predicted)
+        internals = self._internals()
+        if internals:
+            rec.log_controller(k, t, internals)
+
+
+def _predicted_rates(cmd: float, history: list, period: float) -> tuple[float, float]:
+    """Velocity and acceleration of a step the lab predicted (no trial in time).
+
+    Extrapolating, the last step's acceleration is kept and the velocity advanced with it (the
+    second-order extrapolation's own rates); held, the target is at rest.  Differencing the
+    commands instead turns the kink where extrapolation gives way to a hold, or the new trial
+    arrives, into an acceleration spike that a model-based feedforward (which uses ``a_d`` and
+    its derivative) turns into a command spike of millimetres.
+    """
+    if not history:
+        return 0.0, 0.0
+    x1, v1, a1 = history[-1]
+    if cmd == x1:
+        return 0.0, 0.0
+    return v1 + a1 * period, a1
 
 
 def _values(trial: Trial, one: bool) -> tuple:

@@ -78,7 +78,7 @@ def build_setup(defn: TestDefinition, *, spawn_emulator: bool = False, emulator_
 
     return open_can_setup(ex.bus, config=emulator_config(defn), node_ids=ex.nodes,
                           spawn_emulator=spawn_emulator, replica=True, heartbeat_timeout=ex.heartbeat_timeout_s,
-                          emulator_stderr=emulator_stderr)
+                          emulator_stderr=emulator_stderr, spin=ex.emulator_spin_us * 1e-6)
 
 
 def check_experimental(defn: TestDefinition, lab: LabLimits = LabLimits()) -> list[str]:
@@ -239,7 +239,8 @@ def serve_experimental(defn: TestDefinition, *, listen: list[str], connect: list
 
                 n_steps = int(msg.body["n_steps"])
                 policy = Policy.from_dict(msg.body.get("policy") or {"name": "realtime" if defn.realtime else "lockstep"})
-                clock = Periodic(defn.actuator_dt) if defn.realtime else None
+                clock = (Periodic(defn.actuator_dt, spin=min(defn.actuator_dt, defn.experimental.spin_us * 1e-6))
+                         if defn.realtime else None)
                 probe_sub.undeclare()   # no callbacks into the spinning loop
                 say({"state": "running"})
                 report = actor.serve(n_steps, clock, policy)

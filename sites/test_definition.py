@@ -171,6 +171,12 @@ class ExperimentalSection(_Section):
     velocity_mps: float = Field(0.3, gt=0)
     force_N: float = Field(8900.0, gt=0)
     heartbeat_timeout_s: float = Field(0.5, gt=0)
+    # On a machine with fewer idle cores than busy processes a clock that spins its whole period
+    # starves the numerical site (2 cores: the lab's clock, the emulator and the numerical site).
+    spin_us: float = Field(400.0, ge=0, le=1e6, description="the lab's clock sleeps until this long before each "
+                           "tick, then spins (1e6: spin the whole period, for a machine with a core to spare)")
+    emulator_spin_us: float = Field(400.0, ge=0, le=1e6, description="the emulator polls the bus this long "
+                                    "either side of the SYNC it expects, and blocks otherwise")
 
     @field_validator("bus")
     @classmethod

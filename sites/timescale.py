@@ -485,6 +485,17 @@ class RealTimeTargets:
             self.held += 1
         return self.command
 
+    def fill(self, k: int, xd: float) -> None:
+        """A target that came too late for its own step: it fills its gap in the history (the
+        extrapolation needs consecutive targets), and is never a command itself."""
+        idx = [j for j, _ in self._hist]
+        if k in idx or k < idx[0]:
+            return
+        self._hist.append((int(k), float(xd)))
+        ordered = sorted(self._hist)
+        self._hist.clear()
+        self._hist.extend(ordered)
+
     def _consecutive(self) -> bool:
         idx = [j for j, _ in self._hist]
         return all(b - a == 1 for a, b in zip(idx, idx[1:]))

@@ -77,6 +77,10 @@ def run(args) -> int:
     # actuators in HOLD and close the recording
     signal.signal(signal.SIGTERM, _interrupt)
     logging.getLogger("rths").setLevel(logging.INFO)
+    # The loop shares the GIL with the recorder's writer thread and zenoh's callbacks: at the
+    # default 5 ms switch interval a waking loop can wait a whole interval for a busy writer, which
+    # is five periods at 1024 Hz.  At 100 us the writer gives the GIL back within a tenth of one.
+    sys.setswitchinterval(1e-4)
     run_dir = Path(args.run_dir) if args.run_dir else None
     if run_dir is not None and not run_dir.is_dir():
         raise UserError(f"--run-dir {run_dir}: no such directory")

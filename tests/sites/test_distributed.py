@@ -10,6 +10,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from rths.bus.zenoh import free_port
@@ -71,6 +72,15 @@ def test_lockstep_over_zenoh_equals_the_in_process_run(tmp_path):
         if isinstance(v, float):
             assert again[k] == pytest.approx(v, rel=1e-9, abs=1e-12), k
     assert (run_dir / "tracking.png").is_file()
+    # the controller's internals are on their channel, and its parts add up to the command sent
+    from rths.analysis.recording import read_recording
+
+    exp = read_recording(run_dir).sites["experimental"].streams
+    parts, sent = exp["controller"], exp["command"]
+    assert len(parts["k"]) == summary["loop"]["steps"] and "theta" in parts
+    n = min(len(parts["k"]), len(sent["k"]))
+    assert np.allclose(np.asarray(parts["u_ff"][:n]) + np.asarray(parts["u_fb"][:n]),
+                       np.ravel(sent["ctrl"][:n]), rtol=1e-12, atol=1e-15)
 
 
 def test_over_can_the_criteria_match_within_the_pdo_resolution(tmp_path):
