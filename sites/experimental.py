@@ -301,6 +301,9 @@ def _finish(defn: TestDefinition, actor, report, say) -> int:
             "J2_floor": floor, "actuators": actuators, "rest": ramp.as_dict(),
             "interlock": getattr(local, "trip_kind", None),
             "device_watchdog_ms": getattr(local, "watchdog_ms", 0) if getattr(local, "watchdog_armed", False) else 0}
+    master = getattr(getattr(local, "setup", None), "master", None)
+    if master is not None:   # what the bus did that was not a fault: counted, never silent
+        body["can"] = {"malformed_frames": master.malformed_frames, "emcy": len(master.emcy)}
     energy = getattr(local, "energy", None)
     if energy is not None:
         body["energy"] = {"fired": energy.fired, "fired_at": energy.fired_at, "created_J": energy.energy,

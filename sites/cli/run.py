@@ -453,6 +453,7 @@ def run(args) -> int:
             if actuators_probe else None),
         "rest": (outcome.reports.get("experimental") or {}).get("rest"),
         "energy": (outcome.reports.get("experimental") or {}).get("energy"),
+        "can": (outcome.reports.get("experimental") or {}).get("can"),
         "link": outcome.link,
         "accepted": outcome.accepted,
         "events": outcome.events,

@@ -186,7 +186,9 @@ def test_on_the_benchmark_the_energy_indicator_stops_a_diverging_run_before_the_
     fired = s["energy"]["fired_at"]
     daq = read_site(Path(s["run_dir"]) / "experimental.mcap").stream("daq")
     assert np.max(np.abs(daq["xm"])) < 7e-3 and daq["k"][-1] >= fired   # recorded up to the stop, within stroke
-    # the same run without the indicator goes on until the node's stroke limit voids it, later
+    # the same run without the indicator goes on until the stroke stops it, later: the site's
+    # target check (a target beyond the stroke never leaves) or the node's own stroke limit
     proc, s = _run(tmp_path, "diverge-off", energy=False)
-    assert proc.returncode == 1 and s["state"] == "void" and "stroke" in s["reason"]
+    assert proc.returncode == 1 and s["state"] in ("void", "aborted")
+    assert "stroke" in s["reason"] or "target rejected" in s["reason"], s["reason"]
     assert s["loop"]["steps"] > fired

@@ -1,0 +1,178 @@
+"""Soak: one long real-time distributed test with faults injected at random bounded times.
+
+``rths run`` of vRTHS case 1 (``model-based-fffb``, the emulator behind ``udp:`` CAN, three
+processes over zenoh on 127.0.0.1, the lab's clock at 1024 Hz) for ``--minutes``, the ground motion
+the benchmark's El Centro x0.4 repeated with 5 s of rest between repetitions.  Faults that a test
+rides through (``can:corrupt``, ``can:flood``, ``spike:link``) are injected at seeded random times at
+least ``--spacing`` s apart.  Measured in the same run:
+
+- the resident memory (RSS) of every site process every 2 s, and its growth from the first to the
+  last tenth of the run (goal: flat, under 10 %);
+- that every step ran is in both sites' MCAP files when read back (goal: no data lost);
+- that every fault was seen: injected without error, and the malformed frames counted by the CAN
+  master or the late data counted by the lab's clock.
+
+    python bench/soak.py [--minutes 30] [--seed 0] [--spacing 60]
+
+Prints the figures and writes ``bench/results/soak.json`` and ``soak_rss.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+FAULTS = ("can:corrupt", "can:flood", "spike:link")
+
+
+def long_record(minutes: float, path: Path) -> float:
+    """The built-in El Centro x1 repeated with 5 s of rest to ``minutes``; returns its length (s)."""
+    from rths.structures.ground_motion import elcentro
+
+    gm = elcentro()
+    dt = float(gm.dt)
+    one = np.concatenate([np.asarray(gm.accel, dtype=float), np.zeros(int(round(5.0 / dt)))])
+    reps = int(np.ceil(minutes * 60.0 / (one.size * dt)))
+    a = np.tile(one, reps)[: int(round(minutes * 60.0 / dt))]
+    t = np.arange(a.size) * dt
+    np.savetxt(path, np.column_stack([t, a]), delimiter=",", header="time_s,accel_m_per_s2", comments="")
+    return float(a.size * dt)
+
+
+def schedule(minutes: float, spacing: float, seed: int) -> list[str]:
+    """Seeded fault times, at least ``spacing`` apart, none in the first or last minute."""
+    rng = np.random.default_rng(seed)
+    out, t, end = [], 60.0, minutes * 60.0 - 60.0
+    while True:
+        t += spacing * (1.0 + rng.random())
+        if t >= end:
+            return out
+        out.append(f"{FAULTS[len(out) % len(FAULTS)]}@{t:.1f}")
+
+
+def rss_kb(pid: int) -> int | None:
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1])
+    except OSError:
+        return None
+    return None
+
+
+def watch_memory(runs_dir: Path, stop: threading.Event, samples: dict) -> None:
+    """Every 2 s: the RSS of each site process (pids from the run directory's sites.json)."""
+    t0, pids = time.monotonic(), None
+    while not stop.wait(2.0):
+        if pids is None:
+            found = list(runs_dir.glob("*/sites.json"))
+            if not found:
+                continue
+            pids = json.loads(found[0].read_text())
+        for site, pid in pids.items():
+            kb = rss_kb(int(pid))
+            if kb is not None:
+                samples.setdefault(site, []).append((time.monotonic() - t0, kb))
+
+
+def growth(series: list[tuple[float, int]]) -> float | None:
+    """RSS growth (%) from the median of the first tenth of the run to that of the last tenth."""
+    if len(series) < 20:
+        return None
+    kb = np.array([v for _, v in series], dtype=float)
+    n = max(2, kb.size // 10)
+    return float(100.0 * (np.median(kb[-n:]) / np.median(kb[n:2 * n]) - 1.0))
+
+
+def plot(samples: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(8, 4))
+    for site, series in samples.items():
+        t, kb = zip(*series)
+        ax.plot(np.array(t) / 60.0, np.array(kb) / 1024.0, label=site)
+    ax.set_xlabel("time (min)")
+    ax.set_ylabel("RSS (MiB)")
+    ax.set_title("soak: resident memory of every site process")
+    ax.grid(True, alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--minutes", type=float, default=30.0)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--spacing", type=float, default=60.0, help="minimum seconds between faults")
+    ap.add_argument("--out", default=str(HERE / "results" / "soak.json"))
+    args = ap.parse_args(argv)
+    from rths.analysis.recording import read_recording
+
+    with tempfile.TemporaryDirectory(prefix="rths-soak-") as tmp:
+        tmp = Path(tmp)
+        seconds = long_record(args.minutes, tmp / "soak.csv")
+        test = tmp / "soak.toml"
+        test.write_text(f'[test]\nname = "soak"\nmode = "realtime"\nrate_hz = 1024\n'
+                        f'[record]\nname = "{tmp / "soak.csv"}"\nscale = 0.4\n'
+                        '[controller]\nname = "model-based-fffb"\n[identification]\nduration_s = 20\n'
+                        '[experimental]\nsetup = "can"\nbus = "udp:"\n')
+        faults = schedule(args.minutes, args.spacing, args.seed)
+        runs = tmp / "runs"
+        runs.mkdir()
+        stop, samples = threading.Event(), {}
+        watcher = threading.Thread(target=watch_memory, args=(runs, stop, samples), daemon=True)
+        watcher.start()
+        cmd = [sys.executable, "-m", "rths.sites", "run", str(test), "--runs-dir", str(runs),
+               "--json", str(tmp / "summary.json"), "--quiet"]
+        for f in faults:
+            cmd += ["--inject", f]
+        print(f"soak: {args.minutes:g} min of real time, {len(faults)} faults: {', '.join(faults)}",
+              file=sys.stderr, flush=True)
+        t0 = time.monotonic()
+        proc = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        wall = time.monotonic() - t0
+        stop.set()
+        watcher.join()
+        summary = json.loads((tmp / "summary.json").read_text())
+        rec = read_recording(Path(summary["run_dir"]))
+        steps = summary["loop"]["steps"]
+        kept = {site: int(r.streams["daq"]["k"].size) for site, r in rec.sites.items()}
+        injections = summary.get("injections") or ([summary["inject"]] if "inject" in summary else [])
+        out = {
+            "date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "cpus": os.cpu_count(),
+            "minutes": args.minutes, "record_s": seconds, "wall_s": wall, "exit_code": proc.returncode,
+            "state": summary["state"], "reason": summary["reason"], "steps": steps,
+            "steps_in_mcap": kept, "no_data_lost": all(v == steps for v in kept.values()),
+            "faults": [{k: i.get(k) for k in ("scenario", "injected_at_s", "detail", "error", "detected_by")}
+                       for i in injections],
+            "faults_injected_without_error": all(i.get("error") is None and i.get("injected_at_s") is not None
+                                                 for i in injections),
+            "can": summary.get("can"), "late_data": summary["loop"].get("late_data"),
+            "missed_cycles": summary["loop"].get("missed_cycles"), "criteria": summary["criteria"],
+            "rss_growth_percent": {s: growth(v) for s, v in samples.items()},
+            "rss_mib_max": {s: max(kb for _, kb in v) / 1024.0 for s, v in samples.items()},
+        }
+        out["memory_flat"] = all(g is not None and g < 10.0 for g in out["rss_growth_percent"].values())
+        plot(samples, Path(args.out).with_name("soak_rss.png"))
+    print(json.dumps(out, indent=2, default=str))
+    Path(args.out).write_text(json.dumps(out, indent=2, default=str))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,58 @@
+"""`rths run` over an emulated WAN: the pre-test check refuses a real-time coupling the link cannot
+carry (before anything moves), and continuous testing completes over the same link.
+
+Real processes: the numerical and the experimental site, and the user-space relay between them
+(`rths.sites.wan`), all on 127.0.0.1."""
+
+import json
+
+from rths.sites.cli import main
+
+TEST = """
+[test]
+name = "{name}"
+mode = "realtime"
+rate_hz = 1024
+duration_s = {duration}
+
+[controller]
+name = "pi-lead"
+
+[experimental]
+setup = "emulated"
+
+[link]
+probes = 50
+"""
+
+
+def _run(tmp_path, name, duration, *flags):
+    path = tmp_path / f"{name}.toml"
+    path.write_text(TEST.format(name=name, duration=duration))
+    out = tmp_path / f"{name}.json"
+    code = main(["run", str(path), "--runs-dir", str(tmp_path / "runs"), "--json", str(out), "--quiet", *flags])
+    return code, json.loads(out.read_text())
+
+
+def test_realtime_over_a_20ms_link_is_refused_before_anything_moves(tmp_path):
+    code, summary = _run(tmp_path, "refused", 2, "--wan-delay-ms", "20", "--wan-jitter-ms", "1")
+    assert code == 1 and summary["state"] != "completed"
+    link = summary["link"]
+    # the measured round trip carries the relay's 20 ms; the partition's critical delay (about
+    # 10 ms with PI + lead on case 1) is below it: no margin, so real time is not allowed
+    assert link["round_trip"]["p50_ms"] > 18.0
+    assert link["margin_ms"] < 0 and "realtime" not in link["allowed"]
+    assert "continuous" in link["allowed"]
+    assert "unstable" in summary["reason"] or "refused" in summary["reason"]
+    assert not summary["loop"] or summary["loop"].get("steps", 0) == 0   # no step ran
+
+
+def test_continuous_testing_completes_over_the_same_link(tmp_path):
+    code, summary = _run(tmp_path, "continuous", 0.5, "--wan-delay-ms", "20", "--policy", "continuous")
+    assert code == 0 and summary["state"] == "completed", summary["reason"]
+    loop = summary["loop"]
+    assert loop["policy"] == "continuous" and loop["steps"] == 512
+    assert loop["slowdown"] > 5.0        # simulation time advanced as the data arrived
+    # the first half second barely moves the actuator (J2 is the sensor noise there); the
+    # structure's response, which is what the pace must keep, follows the reference
+    assert summary["criteria"]["J4"] < 10.0
