@@ -24,7 +24,7 @@ from __future__ import annotations
 import numpy as np
 from scipy import fft
 
-from rths.analysis.criteria import J1_MAX_LAG
+from rths.analysis.criteria import J1_MAX_LAG, peak_lag
 
 __all__ = ["RunningCriteria"]
 
@@ -211,14 +211,7 @@ class RunningCriteria:
         rho = self._correlations(r, lags)
         if not np.any(np.isfinite(rho)):
             return best_k * self.dt, float("nan")
-        i = int(np.nanargmax(rho))
-        frac = 0.0
-        if 0 < i < len(rho) - 1:
-            r0, r1, r2 = rho[i - 1], rho[i], rho[i + 1]
-            curv = r0 - 2.0 * r1 + r2
-            if curv < 0:
-                frac = 0.5 * (r0 - r2) / curv
-        return best_k * self.dt, float((lags[i] + frac) * self.dt)
+        return best_k * self.dt, peak_lag(rho, lags) * self.dt
 
     def result(self, r: int) -> dict:
         """The criteria of run ``r`` (``J1``, ``J1_signed`` in ms, the rest in %) and its peak force (N)."""

@@ -111,14 +111,20 @@ def signed_tracking_delay(xd: np.ndarray, xm: np.ndarray, dt: float, max_lag: in
         r = _lag_correlations(xd, xm, lags)
     if not np.any(np.isfinite(r)):
         return float("nan")
-    i = int(np.nanargmax(r))
+    return float(peak_lag(r, lags) * dt)
+
+
+def peak_lag(rho: np.ndarray, lags: np.ndarray) -> float:
+    """The lag of the correlation peak, refined to a fraction of a sample by the parabola through
+    the peak and its two neighbours (kept at the sample when the three are not concave)."""
+    i = int(np.nanargmax(rho))
     frac = 0.0
-    if 0 < i < len(r) - 1:
-        r0, r1, r2 = r[i - 1], r[i], r[i + 1]
+    if 0 < i < len(rho) - 1:
+        r0, r1, r2 = rho[i - 1], rho[i], rho[i + 1]
         curv = r0 - 2.0 * r1 + r2
         if curv < 0:
             frac = 0.5 * (r0 - r2) / curv
-    return float((lags[i] + frac) * dt)
+    return float(lags[i] + frac)
 
 
 def nrms(error: np.ndarray, signal: np.ndarray) -> float:

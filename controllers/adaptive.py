@@ -340,6 +340,11 @@ class AdaptiveModelBased(Controller):
         self.u_prev = 0.0
 
     @staticmethod
+    def _bounded(v, hi):
+        """A coefficient kept in ``[0, hi]`` (the batched twin clips element-wise)."""
+        return 0.0 if v < 0.0 else (hi if v > hi else v)
+
+    @staticmethod
     def _diffs(x, h, idt):
         x1, x2, x3 = h
         return (x, (x - x1) * idt, (x - 2.0 * x1 + x2) * idt * idt,
@@ -358,10 +363,9 @@ class AdaptiveModelBased(Controller):
             norm = 1.0 + (g[0] * phi[0] * phi[0] + g[1] * phi[1] * phi[1] + g[2] * phi[2] * phi[2]
                           + g[3] * phi[3] * phi[3])
             e = e / norm
-            hi = self.a_max
+            hi, bounded = self.a_max, self._bounded
             for k in range(4):
-                v = a[k] + g[k] * phi[k] * e
-                a[k] = 0.0 if v < 0.0 else (hi[k] if v > hi[k] else v)
+                a[k] = bounded(a[k] + g[k] * phi[k] * e, hi[k])
         d = self._diffs(xd, self.xd_h, idt)
         self.xd_h = [xd, self.xd_h[0], self.xd_h[1]]
         u = a[0] * d[0] + a[1] * d[1] + a[2] * d[2] + a[3] * d[3]

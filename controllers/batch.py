@@ -73,50 +73,17 @@ class _BatchAdaptiveInverse(AdaptiveInverse):
 class _BatchMCS(MCSModifiedDemand):
     """:class:`MCSModifiedDemand` with its gain limits element-wise."""
 
-    def step(self, xd, xm, fm, vd=None, ad=None):
-        if vd is None:
-            vd = (xd - self.xd_prev) / self.dt
-        self.xd_prev = xd
-        ye = self.ym - xm
-        rp = self.r_prev
-        a_dt = self.alpha * self.dt
-        lim = self.gain_limit
-        self.int_k = _clip(self.int_k + a_dt * ye * xm, -lim, lim)
-        self.int_kr = _clip(self.int_kr + a_dt * ye * rp, -lim, lim)
-        k = self.int_k + self.beta * ye * xm
-        kr = self.int_kr + self.beta * ye * rp
-        self.K = _clip(k, -lim, lim)
-        self.KR = self.kr0 + _clip(kr, -lim, lim)
-        r = xd + self.tau_m * vd
-        self.ym = self.p * self.ym + (1.0 - self.p) * r
-        self.r_prev = r
-        return self.K * xm + self.KR * r
+    @staticmethod
+    def _bounded(v, lim):
+        return _clip(v, -lim, lim)
 
 
 class _BatchAMB(AdaptiveModelBased):
     """:class:`AdaptiveModelBased` with the bounds of its coefficients element-wise."""
 
-    def step(self, xd, xm, fm, vd=None, ad=None):
-        idt = 1.0 / self.dt
-        a = self.a
-        if self.adapt:
-            xf = self.fx.step(xm)
-            uf = self.fu.step(self.u_prev)
-            phi = self._diffs(xf, self.xf_h, idt)
-            self.xf_h = [xf, self.xf_h[0], self.xf_h[1]]
-            e = uf - (a[0] * phi[0] + a[1] * phi[1] + a[2] * phi[2] + a[3] * phi[3])
-            g = self.gains
-            norm = 1.0 + (g[0] * phi[0] * phi[0] + g[1] * phi[1] * phi[1] + g[2] * phi[2] * phi[2]
-                          + g[3] * phi[3] * phi[3])
-            e = e / norm
-            hi = self.a_max
-            for k in range(4):
-                a[k] = _clip(a[k] + g[k] * phi[k] * e, 0.0, hi[k])
-        d = self._diffs(xd, self.xd_h, idt)
-        self.xd_h = [xd, self.xd_h[0], self.xd_h[1]]
-        u = a[0] * d[0] + a[1] * d[1] + a[2] * d[2] + a[3] * d[3]
-        self.u_prev = u
-        return u
+    @staticmethod
+    def _bounded(v, hi):
+        return _clip(v, 0.0, hi)
 
 
 def _solve3_batch(m, r):

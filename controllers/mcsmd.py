@@ -81,6 +81,11 @@ class MCSModifiedDemand(Controller):
         self.r_prev = 0.0   # modified demand of the previous sample
         self.xd_prev = 0.0
 
+    @staticmethod
+    def _bounded(v, lim):
+        """A gain kept in ``[-lim, lim]`` (the batched twin clips element-wise)."""
+        return max(-lim, min(lim, v))
+
     def step(self, xd, xm, fm, vd=None, ad=None):
         if vd is None:
             vd = (xd - self.xd_prev) / self.dt
@@ -89,13 +94,13 @@ class MCSModifiedDemand(Controller):
         ye = self.ym - xm
         rp = self.r_prev
         a_dt = self.alpha * self.dt
-        lim = self.gain_limit
-        self.int_k = max(-lim, min(lim, self.int_k + a_dt * ye * xm))
-        self.int_kr = max(-lim, min(lim, self.int_kr + a_dt * ye * rp))
+        lim, bounded = self.gain_limit, self._bounded
+        self.int_k = bounded(self.int_k + a_dt * ye * xm, lim)
+        self.int_kr = bounded(self.int_kr + a_dt * ye * rp, lim)
         k = self.int_k + self.beta * ye * xm
         kr = self.int_kr + self.beta * ye * rp
-        self.K = max(-lim, min(lim, k))
-        self.KR = self.kr0 + max(-lim, min(lim, kr))
+        self.K = bounded(k, lim)
+        self.KR = self.kr0 + bounded(kr, lim)
         r = xd + self.tau_m * vd
         self.ym = self.p * self.ym + (1.0 - self.p) * r
         self.r_prev = r

@@ -43,7 +43,6 @@ import itertools
 import json
 import math
 import time
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Optional
@@ -262,16 +261,10 @@ def parse_campaign(data: dict, source: str = "campaign", base_dir: str | Path | 
 
 def load_campaign(path: str | Path) -> Campaign:
     """Read a campaign file (TOML); one line names the file and the problem."""
+    from rths.sites.test_definition import read_toml_file
+
     p = Path(path)
-    if not p.is_file():
-        raise UserError(f"{p}: no such campaign file")
-    try:
-        data = tomllib.loads(p.read_text())
-    except UnicodeDecodeError:
-        raise UserError(f"{p}: not a text file; a campaign file is TOML") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise UserError(f"{p}: not valid TOML: {exc}") from None
-    return parse_campaign(data, str(p), base_dir=p.resolve().parent)
+    return parse_campaign(read_toml_file(p, "campaign"), str(p), base_dir=p.resolve().parent)
 
 
 def record_path(c: Campaign, name: str) -> Path:

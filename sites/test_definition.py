@@ -378,18 +378,24 @@ def parse_test(data: dict, source: str = "test definition", base_dir: str | Path
     return defn
 
 
+def read_toml_file(path: str | Path, what: str) -> dict:
+    """The table of a TOML file (a test definition, a campaign); one line names the file and the
+    problem when it is missing, not text or not TOML."""
+    p = Path(path)
+    if not p.is_file():
+        raise UserError(f"{p}: no such {what} file")
+    try:
+        return tomllib.loads(p.read_text())
+    except UnicodeDecodeError:
+        raise UserError(f"{p}: not a text file; a {what} is TOML") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise UserError(f"{p}: not valid TOML: {exc}") from None
+
+
 def load_test(path: str | Path) -> TestDefinition:
     """Read a test definition (TOML); one line names the file and the problem."""
     p = Path(path)
-    if not p.is_file():
-        raise UserError(f"{p}: no such test definition file")
-    try:
-        data = tomllib.loads(p.read_text())
-    except UnicodeDecodeError:
-        raise UserError(f"{p}: not a text file; a test definition is TOML") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise UserError(f"{p}: not valid TOML: {exc}") from None
-    return parse_test(data, str(p), base_dir=p.resolve().parent)
+    return parse_test(read_toml_file(p, "test definition"), str(p), base_dir=p.resolve().parent)
 
 
 def default_test() -> TestDefinition:
