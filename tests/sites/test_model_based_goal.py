@@ -5,8 +5,8 @@ record x0.4, case 1, the nominal plant and the first four perturbed plants of th
 distribution (seed 0): no void, ``J2_true`` <= 0.5 % nominal and <= 1.0 % perturbed,
 ``J1_signed`` within +/-0.25 ms (issue 7).  The same design without the online adaptation of its
 feedforward (the fixed design) misses the goal on these plants: the adaptation is what buys it.
-The full campaign (two records, four cases, 20 perturbed plants) is
-``bench/controller_comparison.py``.
+The full campaign (three records, four cases, 20 perturbed plants, every controller) is
+``examples/campaign_controller_comparison.toml`` (``rths campaign``).
 """
 
 from pathlib import Path
