@@ -282,8 +282,12 @@ def main(argv=None) -> int:
     ap.add_argument("--rounds", type=int, default=3, help="interleaved rounds of the comparison")
     ap.add_argument("--segment", type=float, default=4.0, help="seconds per design per round")
     ap.add_argument("--realtime", type=float, default=60.0, help="seconds of the 1024 Hz run (0: skip)")
+    ap.add_argument("--switch-interval", type=float, default=1e-4, help="sys.setswitchinterval (s)")
     ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "recorder_cost.json"))
     args = ap.parse_args(argv)
+    # the sites run with a 100 us GIL switch interval (rths.sites.cli.site): measure the recorder
+    # as they use it (--switch-interval 0.005 gives Python's default)
+    sys.setswitchinterval(args.switch_interval)
     designs = ["none", "mcap-thread", "foxglove-loop", "protobuf-loop", "recorder"]
     try:   # protobuf is not an rths dependency: the design that needs it is measured where it is installed
         import google.protobuf  # noqa: F401
@@ -293,7 +297,7 @@ def main(argv=None) -> int:
               file=sys.stderr, flush=True)
     out = {"machine": platform.node(), "cpus": os.cpu_count(), "load_avg_at_start": os.getloadavg(),
            "date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-           "messages_per_step": 4, "rate_hz": args.rate, "rounds": args.rounds, "segment_s": args.segment}
+           "messages_per_step": 4, "rate_hz": args.rate, "switch_interval_s": args.switch_interval, "rounds": args.rounds, "segment_s": args.segment}
     with tempfile.TemporaryDirectory(prefix="rths-recorder-bench-") as tmp:
         print(f"design comparison at {args.rate:.0f} Hz ...", file=sys.stderr, flush=True)
         out["designs"] = compare(designs, args.rate, args.rounds, args.segment, Path(tmp))

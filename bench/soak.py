@@ -2,15 +2,16 @@
 
 ``rths run`` of vRTHS case 1 (``model-based-fffb``, the emulator behind ``udp:`` CAN, three
 processes over zenoh on 127.0.0.1, the lab's clock at 1024 Hz) for ``--minutes``, the ground motion
-the benchmark's El Centro x0.4 repeated with 5 s of rest between repetitions.  Faults that a test
-rides through (``can:corrupt``, ``can:flood``, ``spike:link``) are injected at seeded random times at
-least ``--spacing`` s apart.  Measured in the same run:
+the built-in El Centro x0.4 repeated with 5 s of rest between repetitions.  The fault a test
+rides through (``spike:link``: the link stalls beyond a step; every other scenario of
+``bench/fault_matrix.py`` ends the test, as it must) is injected at seeded random times at least
+``--spacing`` s apart.  Measured in the same run:
 
 - the resident memory (RSS) of every site process every 2 s, and its growth from the first to the
   last tenth of the run (goal: flat, under 10 %);
 - that every step ran is in both sites' MCAP files when read back (goal: no data lost);
-- that every fault was seen: injected without error, and the malformed frames counted by the CAN
-  master or the late data counted by the lab's clock.
+- that every fault was seen: injected without error, and the late data it caused counted by the
+  lab's clock (late-data episodes at least the number of faults).
 
     python bench/soak.py [--minutes 30] [--seed 0] [--spacing 60]
 
@@ -32,7 +33,9 @@ from pathlib import Path
 import numpy as np
 
 HERE = Path(__file__).resolve().parent
-FAULTS = ("can:corrupt", "can:flood", "spike:link")
+# the faults a test rides through (bench/fault_matrix.py: every other scenario ends the test, as
+# it must): a stall of the link beyond the step, bridged by the lab's extrapolation
+FAULTS = ("spike:link",)
 
 
 def long_record(minutes: float, path: Path) -> float:
@@ -167,6 +170,8 @@ def main(argv=None) -> int:
             "rss_growth_percent": {s: growth(v) for s, v in samples.items()},
             "rss_mib_max": {s: max(kb for _, kb in v) / 1024.0 for s, v in samples.items()},
         }
+        episodes = (out["late_data"] or {}).get("late_episodes", 0)
+        out["every_fault_seen"] = out["faults_injected_without_error"] and episodes >= len(injections)
         out["memory_flat"] = all(g is not None and g < 10.0 for g in out["rss_growth_percent"].values())
         plot(samples, Path(args.out).with_name("soak_rss.png"))
     print(json.dumps(out, indent=2, default=str))

@@ -25,14 +25,13 @@ publishes each step's measurement.  How time advances is the test's policy (:cla
 from __future__ import annotations
 
 import logging
-import math
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
 import zenoh
 
-from rths.bus.messages import (EVENT, STATUS, Control, Decoder, Probe, Trial, encode_control, encode_daq)
+from rths.bus.messages import (EVENT, STATUS, Control, Decoder, Trial, encode_control, encode_daq)
 from rths.bus.sequence import SequenceChecker
 from rths.bus.zenoh import Inbox, LivelinessWatch, key
 from rths.errors import LinkSilentError, RthsError
@@ -256,6 +255,8 @@ class ActorSite:
                     break
                 if chosen is not None and chosen.k == k:
                     xd, vd, ad = _values(chosen, True)
+                    if targets.offset:   # rejoining the targets after predicted steps
+                        xd, vd = cmd, vd + targets.offset_rate
                 else:
                     xd = cmd
                     vd, ad = _predicted_rates(cmd, history, clock.period)

@@ -439,11 +439,13 @@ class RealTimeTargets:
     """
 
     def __init__(self, period_s: float, extrapolate_s: float = 0.01, hold_s: float = 0.1, order: int = 2,
-                 on_event: Callable | None = None) -> None:
+                 on_event: Callable | None = None, *, rejoin_s: float = 0.02, rejoin_mps: float = 0.05) -> None:
         self.period_s = _positive(period_s, "period_s")
         self.order = positive_int(order, "order", minimum=0)
         self.monitor = LateDataMonitor(extrapolate_s, hold_s, on_event)
         self._b_max = self.monitor.extrapolate_s / self.period_s
+        self._decay = math.exp(-self.period_s / _positive(rejoin_s, "rejoin_s"))
+        self._max_delta = _positive(rejoin_mps, "rejoin_mps") * self.period_s
         self.reset()
 
     def reset(self, x0: float = 0.0) -> None:
@@ -454,6 +456,12 @@ class RealTimeTargets:
         self.command = float(x0)
         self.extrapolated = 0
         self.held = 0
+        #: what the command still differs from the targets by, after predicted steps (m), and how
+        #: fast that difference is taken out (m/s): the command rejoins the targets, never jumps
+        self.offset = 0.0
+        self.offset_rate = 0.0
+        self._predicted = False
+        self._command_before = self.command
 
     @property
     def aborted(self) -> bool:
@@ -466,24 +474,49 @@ class RealTimeTargets:
     def step(self, new=None) -> float:
         """One period with the released target ``(k, x_d)`` or None; return the command."""
         self.k += 1
+        previous, newest_before = self.command, self._hist[-1][0]
         if new is not None and new[0] > self._hist[-1][0]:
             self._hist.append((int(new[0]), float(new[1])))
         newest, value = self._hist[-1]
         late = max(0, self.k - newest)
         state = self.monitor.update(self.k, self.k * self.period_s, late * self.period_s)
+        raw = previous - self.offset   # holding: where the last command was headed
         if late == 0:
-            self.command = value
+            raw = value
         elif state != ABORTED and self._consecutive():
             b = min(float(late), self._b_max)
             coeffs = lagrange_extrapolation(self.order, b)
-            self.command = sum(c * v for c, (_, v) in zip(coeffs, reversed(self._hist)))
+            raw = sum(c * v for c, (_, v) in zip(coeffs, reversed(self._hist)))
             if state == EXTRAPOLATING:
                 self.extrapolated += 1
             else:
                 self.held += 1
         else:
             self.held += 1
+        if self._predicted and newest != newest_before:
+            # new targets after predicted steps: the command carries on from what the prediction
+            # would have commanded now, and the difference is taken out at a bounded rate
+            self.offset = 2.0 * previous - self._command_before - raw
+        self._predicted = late > 0
+        self._take_out_offset()
+        self.command = raw + self.offset
+        self._command_before = previous
         return self.command
+
+    def _take_out_offset(self) -> None:
+        """Decay :attr:`offset` with time constant ``rejoin_s``, at most ``rejoin_mps``.
+
+        After a hold of tens of milliseconds the newest target may be millimetres away from the
+        held command; taking it in one period would ask the actuator for metres per second (and a
+        model-based feedforward, which differentiates the command, for far more).  This is the
+        ramp a lab's controller makes after a hold.
+        """
+        delta = self.offset * (1.0 - self._decay)
+        delta = max(-self._max_delta, min(self._max_delta, delta))
+        if abs(self.offset - delta) < 1e-9:   # 1 nm: below the PDO resolution
+            delta = self.offset
+        self.offset -= delta
+        self.offset_rate = -delta / self.period_s
 
     def fill(self, k: int, xd: float) -> None:
         """A target that came too late for its own step: it fills its gap in the history (the

@@ -244,3 +244,23 @@ def test_continuous_clock_slows_holds_and_aborts():
     for _ in range(20):  # no more targets: hold, then give up after 10 ms
         clock.step(None)
     assert clock.aborted and events[-1].state == ABORTED
+
+
+def test_after_a_hold_the_command_rejoins_the_targets_at_a_bounded_rate():
+    """A 40 ms gap on a 0.1 m/s ramp leaves the held command millimetres behind the target that
+    arrives next; the command must take that in at <= rejoin_mps above the targets' own rate,
+    never in one period, and then follow the targets exactly."""
+    period, v = 0.001, 0.1
+    rt = RealTimeTargets(period, extrapolate_s=0.005, hold_s=1.0, order=2, rejoin_s=0.02, rejoin_mps=0.05)
+    rt.reset(0.0)
+    cmds = []
+    for k in range(1, 700):
+        gap = 100 <= k < 140                       # no target for 40 ms
+        cmds.append(rt.step(None if gap else (k, v * k * period)))
+    cmds = np.array(cmds)
+    rate = np.diff(cmds) / period
+    assert np.max(np.abs(rate)) <= v + 0.05 + 1e-9     # never a jump: at most the targets' rate + the bound
+    assert cmds[139 - 1] < v * 139 * period - 3e-3       # the hold left the command > 3 mm behind
+    k_end = 699
+    assert cmds[-1] == pytest.approx(v * k_end * period, abs=1e-12)   # rejoined, exactly
+    assert rt.offset == 0.0 and rt.offset_rate == 0.0
