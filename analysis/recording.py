@@ -161,6 +161,7 @@ def read_site(path) -> SiteRecording:
                     take(r)
                 last_good = f.tell()
         except Exception as exc:  # truncated: the records up to the last complete one are kept
+            rec.complete = False   # even past the footer: a file cut in its closing magic is not whole
             rec.notes.append(f"no footer: the file ends inside a record after byte {last_good} of {size} "
                              f"({type(exc).__name__}); {rec.chunks} complete chunks recovered, "
                              f"{size - last_good} bytes after them lost")

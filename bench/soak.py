@@ -52,15 +52,17 @@ def long_record(minutes: float, path: Path) -> float:
     return float(a.size * dt)
 
 
-def schedule(minutes: float, spacing: float, seed: int) -> list[str]:
+def schedule(minutes: float, spacing: float, seed: int, faults=FAULTS) -> list[str]:
     """Seeded fault times, at least ``spacing`` apart, none in the first or last minute."""
+    if not faults:
+        return []
     rng = np.random.default_rng(seed)
     out, t, end = [], 60.0, minutes * 60.0 - 60.0
     while True:
         t += spacing * (1.0 + rng.random())
         if t >= end:
             return out
-        out.append(f"{FAULTS[len(out) % len(FAULTS)]}@{t:.1f}")
+        out.append(f"{faults[len(out) % len(faults)]}@{t:.1f}")
 
 
 def rss_kb(pid: int) -> int | None:
@@ -122,6 +124,8 @@ def main(argv=None) -> int:
     ap.add_argument("--minutes", type=float, default=30.0)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--spacing", type=float, default=60.0, help="minimum seconds between faults")
+    ap.add_argument("--faults", default=",".join(FAULTS),
+                    help="comma-separated scenarios to inject ('' for none: memory and data only)")
     ap.add_argument("--out", default=str(HERE / "results" / "soak.json"))
     args = ap.parse_args(argv)
     from rths.analysis.recording import read_recording
@@ -134,7 +138,7 @@ def main(argv=None) -> int:
                         f'[record]\nname = "{tmp / "soak.csv"}"\nscale = 0.4\n'
                         '[controller]\nname = "model-based-fffb"\n[identification]\nduration_s = 20\n'
                         '[experimental]\nsetup = "can"\nbus = "udp:"\n')
-        faults = schedule(args.minutes, args.spacing, args.seed)
+        faults = schedule(args.minutes, args.spacing, args.seed, [f for f in args.faults.split(",") if f])
         runs = tmp / "runs"
         runs.mkdir()
         stop, samples = threading.Event(), {}
@@ -163,15 +167,15 @@ def main(argv=None) -> int:
             "steps_in_mcap": kept, "no_data_lost": all(v == steps for v in kept.values()),
             "faults": [{k: i.get(k) for k in ("scenario", "injected_at_s", "detail", "error", "detected_by")}
                        for i in injections],
-            "faults_injected_without_error": all(i.get("error") is None and i.get("injected_at_s") is not None
-                                                 for i in injections),
+            "faults_injected_without_error": None if not injections else all(
+                i.get("error") is None and i.get("injected_at_s") is not None for i in injections),
             "can": summary.get("can"), "late_data": summary["loop"].get("late_data"),
             "missed_cycles": summary["loop"].get("missed_cycles"), "criteria": summary["criteria"],
             "rss_growth_percent": {s: growth(v) for s, v in samples.items()},
             "rss_mib_max": {s: max(kb for _, kb in v) / 1024.0 for s, v in samples.items()},
         }
         episodes = (out["late_data"] or {}).get("late_episodes", 0)
-        out["every_fault_seen"] = out["faults_injected_without_error"] and episodes >= len(injections)
+        out["every_fault_seen"] = (out["faults_injected_without_error"] and episodes >= len(injections)) if injections else None
         out["memory_flat"] = all(g is not None and g < 10.0 for g in out["rss_growth_percent"].values())
         plot(samples, Path(args.out).with_name("soak_rss.png"))
     print(json.dumps(out, indent=2, default=str))

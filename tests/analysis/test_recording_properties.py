@@ -69,3 +69,10 @@ def test_flipped_bytes_never_crash_the_reader(tmp_path, recording, where):
     rec = _read(tmp_path, bytes(data))
     if rec is not None and "daq" in rec.streams:
         assert rec.streams["daq"]["k"].size <= STEPS
+
+
+def test_a_recording_cut_in_its_closing_magic_is_not_complete(tmp_path, recording):
+    """Hypothesis found it: the footer read whole, the last bytes (the closing magic) missing."""
+    rec = _read(tmp_path, recording[:-1])
+    assert rec is not None and not rec.complete and rec.notes
+    assert rec.streams["daq"]["k"].size == STEPS   # every message is still there
