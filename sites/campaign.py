@@ -79,12 +79,9 @@ class ControllerEntry(_Section):
     @field_validator("name")
     @classmethod
     def _known(cls, v: str) -> str:
-        from rths.controllers.base import available
+        from rths.sites.test_definition import known_controller
 
-        names = available()
-        if v not in names:
-            raise ValueError(f"unknown controller {v!r}; choose one of: {', '.join(names)} (or \"all\")")
-        return v
+        return known_controller(v, ' (or "all")')
 
     @field_validator("sweep")
     @classmethod

@@ -116,6 +116,16 @@ class RecordSection(_Section):
         return v
 
 
+def known_controller(name: str, also: str = "") -> str:
+    """``name`` if it is a registered controller; else the error that lists them (and ``also``)."""
+    from rths.controllers.base import available
+
+    names = available()
+    if name not in names:
+        raise ValueError(f"unknown controller {name!r}; choose one of: {', '.join(names)}{also}")
+    return name
+
+
 class ControllerSection(_Section):
     """``[controller]``: the outer-loop controller and its model."""
 
@@ -126,12 +136,7 @@ class ControllerSection(_Section):
     @field_validator("name")
     @classmethod
     def _known(cls, v: str) -> str:
-        from rths.controllers.base import available
-
-        names = available()
-        if v not in names:
-            raise ValueError(f"unknown controller {v!r}; choose one of: {', '.join(names)}")
-        return v
+        return known_controller(v)
 
 
 class IdentificationSection(_Section):
