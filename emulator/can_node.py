@@ -100,6 +100,10 @@ def spool_counts(fraction: float) -> int:
     return round(min(max(counts, float(_INT16[0])), float(_INT16[1])))
 
 
+#: RPDO1 communication parameter, event timer (ms): the set-point watchdog (CiA 301, 7.5.2.35)
+RPDO1_EVENT_TIMER = (0x1400, 5)
+
+
 class PdoDevice:
     """What every emulated CANopen device of rths shares: PDO mapping checks on SDO writes, the
     PDOs compiled at NMT start, the heartbeat period (0x1017) and the outbox of frames.
@@ -145,6 +149,29 @@ class PdoDevice:
     def _drain(self) -> list[Frame]:
         frames, self._outbox = self._outbox, []
         return frames
+
+    def tick(self, now: float) -> list[Frame]:
+        """Time-driven duties: heartbeat producer (0x1017) and the set-point watchdog (0x1400.5).
+
+        The watchdog (the subclass's ``_watchdog``) is armed from the first RPDO1 (``_armed``); a
+        gap longer than the event timer is a set-point timeout (EMCY 0x8250).
+        """
+        period = self._heartbeat_period()
+        if period > 0 and self._next_heartbeat > now + period:  # 0x1017 was shortened
+            self._next_heartbeat = now + period
+        if period > 0 and now >= self._next_heartbeat:
+            self._outbox.append((HEARTBEAT_BASE + self.node_id, bytes((self.nmt,))))
+            self._next_heartbeat = max(self._next_heartbeat + period, now)
+        self._watchdog(now)
+        return self._drain()
+
+    def next_deadline(self) -> float:
+        """When :meth:`tick` next has something to do (``inf`` if never)."""
+        deadline = self._next_heartbeat if self._heartbeat_period() > 0 else math.inf
+        timer = self.store.values[RPDO1_EVENT_TIMER]
+        if timer and self._armed():
+            deadline = min(deadline, self._last_rpdo + timer * 1e-3)
+        return deadline
 
 
 class CanNode(PdoDevice):
@@ -319,28 +346,9 @@ class CanNode(PdoDevice):
             frames.append((cob_id, codec.pack(*[values[k] for k in codec.keys])))
         return self._drain()
 
-    def tick(self, now: float) -> list[Frame]:
-        """Time-driven duties: heartbeat producer (0x1017) and the RPDO watchdog (0x1400.5).
-
-        The watchdog is armed in ACTIVE and OPERATIONAL from the first RPDO1; a gap longer than
-        the event timer is a set-point timeout: FAULT_HOLD and EMCY 0x8250.
-        """
-        period = self._heartbeat_period()
-        if period > 0 and self._next_heartbeat > now + period:  # 0x1017 was shortened
-            self._next_heartbeat = now + period
-        if period > 0 and now >= self._next_heartbeat:
-            self._outbox.append((HEARTBEAT_BASE + self.node_id, bytes((self.nmt,))))
-            self._next_heartbeat = max(self._next_heartbeat + period, now)
-        self._watchdog(now)
-        return self._drain()
-
-    def next_deadline(self) -> float:
-        """When :meth:`tick` next has something to do (``inf`` if never)."""
-        deadline = self._next_heartbeat if self._heartbeat_period() > 0 else math.inf
-        timer = self.store.values[Obj.RPDO1_EVENT_TIMER]
-        if timer and self.state == DeviceState.ACTIVE and self._last_rpdo is not None:
-            deadline = min(deadline, self._last_rpdo + timer * 1e-3)
-        return deadline
+    def _armed(self) -> bool:
+        """The set-point watchdog runs: ACTIVE, once the first RPDO1 came."""
+        return self.state == DeviceState.ACTIVE and self._last_rpdo is not None
 
     # ------------------------------------------------------------------ faults
     def _check(self, x: float, v: float, f: float, now: float) -> None:

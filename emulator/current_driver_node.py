@@ -272,25 +272,6 @@ class CurrentDriverNode(PdoDevice):
             frames.append((cob_id, codec.pack(*[values[k] for k in codec.keys])))
         return self._drain()
 
-    def tick(self, now: float) -> list[Frame]:
-        """Time-driven duties: heartbeat producer (0x1017) and the set-point watchdog (0x1400.5)."""
-        period = self._heartbeat_period()
-        if period > 0 and self._next_heartbeat > now + period:  # 0x1017 was shortened
-            self._next_heartbeat = now + period
-        if period > 0 and now >= self._next_heartbeat:
-            self._outbox.append((HEARTBEAT_BASE + self.node_id, bytes((self.nmt,))))
-            self._next_heartbeat = max(self._next_heartbeat + period, now)
-        self._watchdog(now)
-        return self._drain()
-
-    def next_deadline(self) -> float:
-        """When :meth:`tick` next has something to do (``inf`` if never)."""
-        deadline = self._next_heartbeat if self._heartbeat_period() > 0 else math.inf
-        timer = self.store.values[DriverObj.RPDO1_EVENT_TIMER]
-        if timer and self._armed():
-            deadline = min(deadline, self._last_rpdo + timer * 1e-3)
-        return deadline
-
     # ------------------------------------------------------------------ internals
     def _apply(self, current: float) -> None:
         """Give ``current`` (A) to the damper's driver, clipped to the set-point range."""
