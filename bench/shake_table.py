@@ -32,25 +32,12 @@ import sys
 import time
 from pathlib import Path
 
-DATA = Path("/work/shared/data/vrths-benchmark")
 RESULTS = Path(__file__).resolve().parent / "results"
+# the benchmark's records, or the built-in El Centro where they are absent (bench/ is on the path
+# of a bench script)
+from controller_comparison import load_records  # noqa: E402
+
 CONTROLLERS = ("displacement-command", "model-based-ff", "model-based-fb", "model-based-mm")
-
-
-def load_records(names):
-    from rths.structures.ground_motion import elcentro, load_record
-
-    out = {}
-    for name in names:
-        path = DATA / f"{name}.csv"
-        if path.is_file():
-            out[name] = load_record(path)
-        elif name == "elcentro":
-            print(f"{path} absent: using the built-in El Centro 1940 record", file=sys.stderr)
-            out["elcentro-builtin"] = elcentro()
-        else:
-            print(f"skipping {name}: {path} absent", file=sys.stderr)
-    return out
 
 
 def markdown(results: dict) -> str:
