@@ -11,12 +11,16 @@ logs four messages per step (trial, command, daq, timing; one actuator) through 
 ``protobuf-loop``  the same with protobuf messages built and serialised in the loop
 ``recorder``       :class:`rths.sites.recorder.Recorder`: a bounded deque, a writer thread that
                    encodes JSON and calls the Rust writer, yielding every 32 messages
+``recorder-process`` :class:`rths.sites.recorder.ProcessRecorder` (what the sites use): the same
+                   deque; a thread pickles batches down a pipe to a child process that encodes and
+                   writes (the child's CPU is not in the loop process's figure)
 
 Designs run in interleaved segments (``--rounds`` x ``--segment`` s each) so that the machine's
 load falls on all of them alike.  For each: the loop-side cost of the four calls per step
 (p50/p99/p99.9/max), the tick lateness (p50/p99/max, ticks later than one period), drops and the
-CPU the process used beyond the baseline.  Then ``--realtime`` seconds at 1024 Hz with the
-``recorder`` against ``none``, interleaved in 10 s blocks: drops and added lateness.
+CPU the process used beyond the baseline.  Then ``--realtime`` seconds at 1024 Hz with both
+recorders against ``none``, interleaved in 10 s blocks: drops and added lateness (with the p99 of
+each block, to show how much of a difference is the machine's noise).
 
     nice -n 10 python bench/recorder_cost.py [--rate 4096] [--rounds 3] [--segment 4] [--realtime 60]
 
@@ -39,7 +43,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rths.sites.recorder import SCHEMAS, Recorder
+from rths.sites.recorder import SCHEMAS, ProcessRecorder, Recorder
 
 LEAD = 150e-6   # sleep until this long before the tick, then spin
 
@@ -160,8 +164,9 @@ def run_segment(design: str, rate: float, seconds: float, folder: Path) -> dict:
     n = int(seconds * rate)
     path = folder / f"{design}-{time.monotonic_ns()}.mcap"
     rec = fox = mt = None
-    if design == "recorder":
-        rec = Recorder(path, "bench", dt=dt, streams=("trial", "command", "daq", "timing"))
+    if design in ("recorder", "recorder-process"):
+        kind = Recorder if design == "recorder" else ProcessRecorder
+        rec = kind(path, "bench", dt=dt, streams=("trial", "command", "daq", "timing"))
     elif design == "mcap-thread":
         mt = _McapThread(path)
     elif design in ("foxglove-loop", "protobuf-loop"):
@@ -221,7 +226,7 @@ def run_segment(design: str, rate: float, seconds: float, folder: Path) -> dict:
     for w in (rec, mt, fox):
         if w is not None:
             w.close()
-            dropped = getattr(w, "dropped", 0)
+            dropped = w.stats()["dropped"] if hasattr(w, "stats") else getattr(w, "dropped", 0)
     close_s = pc() - t_close
     size = path.stat().st_size if path.exists() else 0
     path.unlink(missing_ok=True)
@@ -247,6 +252,7 @@ def _summary(parts: list[dict], dt: float) -> dict:
         "cpu_percent": float(100 * sum(p["cpu_s"] for p in parts) / wall),
         "mcap_bytes_per_s": float(sum(p["bytes"] for p in parts) / wall),
         "close_s_max": float(max(p["close_s"] for p in parts)),
+        "block_lateness_p99_us": [pct(p["late"] * 1e6, 99) for p in parts],
     }
 
 
@@ -266,11 +272,11 @@ def compare(designs, rate, rounds, segment, folder) -> dict:
 
 def _print(title: str, res: dict, budget_us: float) -> None:
     print(f"\n{title} (budget {budget_us:.0f} us per step)")
-    print(f"{'design':<15} {'cost/step p50':>13} {'p99':>7} {'p99.9':>7} {'max':>8}  "
+    print(f"{'design':<16} {'cost/step p50':>13} {'p99':>7} {'p99.9':>7} {'max':>8}  "
           f"{'late p50':>8} {'p99':>7} {'p99.9':>7} {'max':>8} {'>1 period':>9} {'drops':>5} {'cpu%':>5} {'us/msg':>6}")
     for d, s in res.items():
         c, l_ = s["cost_per_step_us"], s["lateness_us"]
-        print(f"{d:<15} {c['p50']:13.2f} {c['p99']:7.1f} {c['p99.9']:7.1f} {c['max']:8.0f}  "
+        print(f"{d:<16} {c['p50']:13.2f} {c['p99']:7.1f} {c['p99.9']:7.1f} {c['max']:8.0f}  "
               f"{l_['p50']:8.1f} {l_['p99']:7.0f} {l_['p99.9']:7.0f} {l_['max']:8.0f} "
               f"{s['ticks_late_over_one_period']:9d} {s['dropped']:5d} {s['cpu_percent']:5.1f} "
               f"{s.get('cost_per_message_us_p50_over_baseline', 0.0):6.2f}")
@@ -288,7 +294,7 @@ def main(argv=None) -> int:
     # the sites run with a 100 us GIL switch interval (rths.sites.cli.site): measure the recorder
     # as they use it (--switch-interval 0.005 gives Python's default)
     sys.setswitchinterval(args.switch_interval)
-    designs = ["none", "mcap-thread", "foxglove-loop", "protobuf-loop", "recorder"]
+    designs = ["none", "mcap-thread", "foxglove-loop", "protobuf-loop", "recorder", "recorder-process"]
     try:   # protobuf is not an rths dependency: the design that needs it is measured where it is installed
         import google.protobuf  # noqa: F401
     except ImportError:
@@ -306,7 +312,8 @@ def main(argv=None) -> int:
             blocks = max(1, int(round(args.realtime / 10.0)))
             print(f"real-time run: 1024 Hz, {blocks} x 10 s with and without the recorder ...",
                   file=sys.stderr, flush=True)
-            out["realtime_1024hz"] = compare(["none", "recorder"], 1024.0, blocks, args.realtime / blocks, Path(tmp))
+            out["realtime_1024hz"] = compare(["none", "recorder", "recorder-process"], 1024.0, blocks,
+                                             args.realtime / blocks, Path(tmp))
             out["realtime_1024hz"]["seconds_each"] = args.realtime
             _print(f"real-time 1024 Hz, {args.realtime:.0f} s each", {k: v for k, v in out["realtime_1024hz"].items()
                                                                   if k != "seconds_each"}, 1e6 / 1024)

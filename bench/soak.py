@@ -75,8 +75,25 @@ def rss_kb(pid: int) -> int | None:
     return None
 
 
+def children(pid: int) -> list[int]:
+    """The child processes of ``pid`` (a site's recorder process)."""
+    try:
+        return [int(c) for c in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
+    except OSError:
+        return []
+
+
+def _role(pid: int) -> str:
+    try:
+        cmd = Path(f"/proc/{pid}/cmdline").read_bytes()
+    except OSError:
+        return "child"
+    return "recorder" if b"rths.sites.recorder" in cmd else "emulator" if b"emulator" in cmd else "child"
+
+
 def watch_memory(runs_dir: Path, stop: threading.Event, samples: dict) -> None:
-    """Every 2 s: the RSS of each site process (pids from the run directory's sites.json)."""
+    """Every 2 s: the RSS of each site process (pids from the run directory's sites.json) and of
+    the sites' recorder processes (their children)."""
     t0, pids = time.monotonic(), None
     while not stop.wait(2.0):
         if pids is None:
@@ -85,9 +102,11 @@ def watch_memory(runs_dir: Path, stop: threading.Event, samples: dict) -> None:
                 continue
             pids = json.loads(found[0].read_text())
         for site, pid in pids.items():
-            kb = rss_kb(int(pid))
-            if kb is not None:
-                samples.setdefault(site, []).append((time.monotonic() - t0, kb))
+            procs = [(site, int(pid))] + [(f"{site}-{_role(c)}", c) for c in children(int(pid))]
+            for name, p in procs:
+                kb = rss_kb(p)
+                if kb is not None:
+                    samples.setdefault(name, []).append((time.monotonic() - t0, kb))
 
 
 def growth(series: list[tuple[float, int]]) -> float | None:
@@ -126,6 +145,10 @@ def main(argv=None) -> int:
     ap.add_argument("--spacing", type=float, default=60.0, help="minimum seconds between faults")
     ap.add_argument("--faults", default=",".join(FAULTS),
                     help="comma-separated scenarios to inject ('' for none: memory and data only)")
+    ap.add_argument("--rate", type=float, default=256.0, help="the numerical site's step rate (Hz)")
+    ap.add_argument("--actuator-rate", type=float, default=1024.0,
+                    help="the lab's loop rate (Hz), a multiple of --rate (multi-rate: the lab's "
+                         "predictor-corrector fills the steps and its fast loop never waits on the link)")
     ap.add_argument("--out", default=str(HERE / "results" / "soak.json"))
     args = ap.parse_args(argv)
     from rths.analysis.recording import read_recording
@@ -134,10 +157,14 @@ def main(argv=None) -> int:
         tmp = Path(tmp)
         seconds = long_record(args.minutes, tmp / "soak.csv")
         test = tmp / "soak.toml"
-        test.write_text(f'[test]\nname = "soak"\nmode = "realtime"\nrate_hz = 1024\n'
+        ratio = int(round(args.actuator_rate / args.rate))
+        multi = f"actuator_rate_hz = {args.actuator_rate:g}\n" if ratio > 1 else ""
+        # real time: the lab's pace is the rate ratio (the coordinator would slow it to the link's p99)
+        multi += f"[link]\npace = {ratio}\n" if ratio > 1 else ""
+        test.write_text(f'[test]\nname = "soak"\nmode = "realtime"\nrate_hz = {args.rate:g}\n'
                         f'[record]\nname = "{tmp / "soak.csv"}"\nscale = 0.4\n'
                         '[controller]\nname = "model-based-fffb"\n[identification]\nduration_s = 20\n'
-                        '[experimental]\nsetup = "can"\nbus = "udp:"\n')
+                        f'[experimental]\nsetup = "can"\nbus = "udp:"\n{multi}')
         faults = schedule(args.minutes, args.spacing, args.seed, [f for f in args.faults.split(",") if f])
         runs = tmp / "runs"
         runs.mkdir()
@@ -169,6 +196,8 @@ def main(argv=None) -> int:
                        for i in injections],
             "faults_injected_without_error": None if not injections else all(
                 i.get("error") is None and i.get("injected_at_s") is not None for i in injections),
+            "rate_hz": args.rate, "actuator_rate_hz": args.actuator_rate, "policy": summary["loop"].get("policy"),
+            "slowdown": summary["loop"].get("slowdown"),
             "can": summary.get("can"), "late_data": summary["loop"].get("late_data"),
             "missed_cycles": summary["loop"].get("missed_cycles"), "criteria": summary["criteria"],
             "rss_growth_percent": {s: growth(v) for s, v in samples.items()},
@@ -178,6 +207,7 @@ def main(argv=None) -> int:
         out["every_fault_seen"] = (out["faults_injected_without_error"] and episodes >= len(injections)) if injections else None
         out["memory_flat"] = all(g is not None and g < 10.0 for g in out["rss_growth_percent"].values())
         plot(samples, Path(args.out).with_name("soak_rss.png"))
+        out["events"] = summary.get("events")
     print(json.dumps(out, indent=2, default=str))
     Path(args.out).write_text(json.dumps(out, indent=2, default=str))
     return 0

@@ -35,7 +35,7 @@ from rths.bus.messages import (EVENT, STATUS, Control, Decoder, Trial, encode_co
 from rths.bus.sequence import SequenceChecker
 from rths.bus.zenoh import Inbox, LivelinessWatch, key
 from rths.errors import LinkSilentError, RthsError
-from rths.sites.hybrid import Lockstep, LoopTiming, Periodic
+from rths.sites.hybrid import Lockstep, LoopTiming, Periodic, StepSeries
 
 __all__ = ["ActorSite", "ServeReport", "Policy"]
 
@@ -78,9 +78,13 @@ class ServeReport:
     timing: dict | None = None          # the real-time loop's figures (rths.sites.hybrid.LoopTiming)
     link_latency_us: dict | None = None  # daq(k-1) published -> trial(k+1) received
     late_data: dict | None = None       # the late-data monitor's summary (realtime, predicted)
-    events: list = field(default_factory=list)
+    events: list = field(default_factory=list)   # the first MAX_EVENTS late-data transitions
+    events_total: int = 0                          # all of them (every one is in the MCAP events)
     slowdown: float | None = None       # continuous: wall time over simulated time
-    xd: list = field(default_factory=list, repr=False)    # the targets executed (received or predicted)
+    xd: "StepSeries | list" = field(default_factory=list, repr=False)   # the targets executed (received or predicted)
+
+    #: late-data transitions kept in :attr:`events` (a half-hour test on a noisy link has tens of thousands)
+    MAX_EVENTS = 1000
 
     def summary(self) -> dict:
         """Everything but the executed trials, JSON-ready."""
@@ -151,13 +155,13 @@ class ActorSite:
         if (clock.period > 0) != self.realtime:
             raise ValueError(f"this site was opened for {'real time' if self.realtime else 'lockstep'}; "
                              f"serve() got a {type(clock).__name__} clock")
-        self._rep = ServeReport(policy=policy.name)
+        self._rep = ServeReport(policy=policy.name, xd=StepSeries(n_steps))
         self._trials: dict[int, Trial] = {}
         self._seq_check = SequenceChecker(bits=32)
         self._last_seq: int | None = None
         self._seq = 0
         self._daq_sent_ns: dict[int, int] = {}
-        self._lat: list[float] = []
+        self._lat = StepSeries(n_steps)   # link round trips (s)
         self._stale: list[tuple[int, float]] = []
         serve = {"lockstep": self._serve_lockstep, "realtime": self._serve_realtime,
                  "predicted": self._serve_realtime, "continuous": self._serve_continuous}[policy.name]
@@ -172,8 +176,8 @@ class ActorSite:
         finally:
             clock.stop()
         rep.rejected_messages = self._decode.total_rejected
-        if self._lat:
-            a = np.array(self._lat) * 1e6
+        if len(self._lat):
+            a = np.asarray(self._lat) * 1e6
             rep.link_latency_us = {"p50": float(np.percentile(a, 50)), "p99": float(np.percentile(a, 99)),
                                    "max": float(a.max())}
         return rep
@@ -219,7 +223,7 @@ class ActorSite:
                 t = self._trials[k_early]
                 buffer.push(t.k, t, t.t_ns * 1e-9, time.time())
             self._trials.clear()
-        lateness, late_daq, can_latency = [], [], []
+        lateness, late_daq, can_latency = StepSeries(n_steps), StepSeries(n_steps, bool), StepSeries(n_steps)
         clock.start()
         history: list[tuple[float, float, float]] = []
         k = -1
@@ -277,8 +281,8 @@ class ActorSite:
         rep.late_data = targets.monitor.summary()
         if buffer is not None:
             rep.late_data.update(buffer_late=buffer.late, buffer_dropped=buffer.dropped, playout_ms=policy.playout_s * 1e3)
-        rep.timing = LoopTiming(clock.period, np.array(lateness), np.array(late_daq, dtype=bool),
-                                np.array(can_latency, dtype=float), clock.skipped, clock.late).summary()
+        rep.timing = LoopTiming(clock.period, np.asarray(lateness), np.asarray(late_daq),
+                                np.asarray(can_latency), clock.skipped, clock.late).summary()
 
     def _serve_continuous(self, n_steps: int, clock: Periodic, policy: Policy) -> None:
         """Continuous testing (and multi-rate): the predictor-corrector fills each step with
@@ -307,7 +311,8 @@ class ActorSite:
         gen = cta.generator
         queued = 0        # the newest target handed to the generator
         published = -1    # the newest daq sent
-        lateness, late_daq, can_latency = [], [], []
+        ticks = n_steps * pace   # the actuator periods of a run at real-time pace (more if it slows down)
+        lateness, late_daq, can_latency = StepSeries(ticks), StepSeries(ticks, bool), StepSeries(ticks)
         clock.start()
         j = 0
         while published < n_steps - 1:
@@ -345,8 +350,8 @@ class ActorSite:
         rep.held_steps = gen.held_ticks
         rep.slowdown = cta.slowdown
         rep.late_data = cta.monitor.summary()
-        rep.timing = LoopTiming(clock.period, np.array(lateness), np.array(late_daq, dtype=bool),
-                                np.array(can_latency, dtype=float), clock.skipped, clock.late).summary()
+        rep.timing = LoopTiming(clock.period, np.asarray(lateness), np.asarray(late_daq),
+                                np.asarray(can_latency), clock.skipped, clock.late).summary()
 
     def _publish(self, k, xd, vd, ad, xm, fm, predicted: bool, late_s: float, *, realtime: bool) -> bool:
         """The measurement of step ``k`` to the numerical site; True when the test must stop."""
@@ -380,13 +385,13 @@ class ActorSite:
         if not self._seq_check.accept(msg.seq, self._last_seq):
             return
         self._last_seq = msg.seq
+        sent = self._daq_sent_ns.pop(msg.k - 2, None)   # trial k+1 answers daq k-1
         if msg.k < k:
             # its step already ran on a prediction: never applied, but still the best node for
             # extrapolating the steps after it (a gap would make the targets hold instead)
             self._rep.late_targets += 1
             self._stale.append((msg.k, msg.xd[0]))
             return
-        sent = self._daq_sent_ns.pop(msg.k - 2, None)   # trial k+1 answers daq k-1
         if sent is not None:
             self._lat.append((time.monotonic_ns() - sent) * 1e-9)
         if buffer is not None:
@@ -462,7 +467,10 @@ class ActorSite:
     def _late_event(self, event) -> None:
         """A late-data transition: on the event stream, in the record and in the report."""
         body = {"level": "warning", "name": "late-data", **event.as_dict()}
-        self._rep.events.append(event.as_dict())
+        rep = self._rep
+        rep.events_total += 1
+        if len(rep.events) < rep.MAX_EVENTS:
+            rep.events.append(event.as_dict())
         self._events.put(encode_control(EVENT, event.step, 0, body))
         if self.recorder is not None:
             self.recorder.log_event("warning", f"late data: {event.as_dict()}", k=event.step, name="late-data")

@@ -9,8 +9,8 @@ scenario            what is done, ``SECONDS`` after the test started running
 ==================  ===============================================================================
 ``kill:SITE``       SIGKILL to the process of ``SITE`` (``numerical``, ``experimental``, ``emulator``)
 ``stop:SITE``       SIGSTOP to it (continued after the run, so that it can be ended)
-``kill:recorder``   the experimental site's recorder (its writer thread) ends at once, as if it died
-``stop:recorder``   the same recorder stalls (writes nothing) until the site closes it
+``kill:recorder``   the experimental site's recorder process gets SIGKILL
+``stop:recorder``   the same process gets SIGSTOP (it writes nothing) until the site closes it
 ``cut:link``        the link between the numerical and the experimental site is cut for
                     :data:`CUT_S` (connections reset), then restored
 ``spike:link``      the link stalls for :data:`SPIKE_S` (data held, then delivered: a delay spike
@@ -27,9 +27,9 @@ scenario            what is done, ``SECONDS`` after the test started running
                     hybrid loop diverges and the energy indicator must stop it
 ==================  ===============================================================================
 
-The recorder is a writer thread in each site's process (:mod:`rths.sites.recorder`), not a process:
-``kill:recorder`` and ``stop:recorder`` act on that thread (a coordinator ``inject`` command the
-experimental site carries out).  Each site watches its recorder
+Each site's recorder is a child process of the site (:class:`rths.sites.recorder.ProcessRecorder`):
+``kill:recorder`` and ``stop:recorder`` signal it (a coordinator ``inject`` command the
+experimental site carries out, since only the site knows its child).  Each site watches its recorder
 (:class:`rths.sites.safety.RecorderWatch`) and aborts the test when it died or stalled (a lab does
 not go on with a test it cannot record); what it wrote before stays readable, and a killed site's
 file is read back up to its last complete chunk (:func:`rths.analysis.recording.read_recording`).

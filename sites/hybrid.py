@@ -46,7 +46,7 @@ from rths.errors import RthsError
 from rths.sites.base import NO_DEADLINE, ExperimentalSite
 from rths.structures.substructure import NumericalSubstructure
 
-__all__ = ["run_hybrid", "HybridResult", "RTHSResult", "Lockstep", "Periodic", "TargetLimits",
+__all__ = ["run_hybrid", "HybridResult", "RTHSResult", "Lockstep", "Periodic", "TargetLimits", "StepSeries",
            "LoopTiming", "UNSTABLE_DISPLACEMENT"]
 
 #: a desired displacement beyond this (m) means the loop has gone unstable
@@ -373,7 +373,7 @@ def run_hybrid(numerical: NumericalSubstructure, site: ExperimentalSite, clock: 
     if reason is not None:
         raise ValueError(f"the first target is already out of bounds: {reason}")
     site.set_trial(0, *trial, aux=numerical.aux)
-    rec = _Record(one, clock.period > 0)
+    rec = _Record(n, one, clock.period > 0, site.n_actuators, numerical.response)
     t0 = time.perf_counter()
     clock.start()
     try:
@@ -393,8 +393,7 @@ def _loop(numerical, site, clock, limits, trial, n, rec, progress, abort, one, o
     bound = limits.displacement
     nstep, set_trial, get_daq, wait, deadline = numerical.step, site.set_trial, site.get_daq, clock.wait, clock.deadline
     site_truth = site.truth
-    xd_l, xm_l, fm_l, u_l, xh_l = rec.xd, rec.xm, rec.fm, rec.u, rec.xh
-    add_timing, add_truth = rec.add_timing, rec.add_truth
+    add, add_timing = rec.add, rec.add_timing
     periodic = clock.period > 0
     report_every = max(1, n // 100)
     reason = None
@@ -421,10 +420,9 @@ def _loop(numerical, site, clock, limits, trial, n, rec, progress, abort, one, o
         else:
             lateness = 0.0
             xm_next, fm_next = get_daq(k, NO_DEADLINE)
-        xd_l.append(trial[0]); xm_l.append(xm); fm_l.append(fm); u_l.append(site.command); xh_l.append(response)
-        add_truth(truth)
+        add(k, trial[0], xm, fm, site.command, response, truth)
         if periodic:
-            add_timing(lateness, site)
+            add_timing(k, lateness, site)
         xm, fm = xm_next, fm_next
         truth = site_truth()
         if on_step is not None:
@@ -441,35 +439,81 @@ def _loop(numerical, site, clock, limits, trial, n, rec, progress, abort, one, o
     return reason
 
 
-class _Record:
-    """The per-step record of a run, kept in Python lists (cheapest per append)."""
+class StepSeries:
+    """One number per step in an array allocated (and touched) before the run.
 
-    def __init__(self, one: bool, periodic: bool) -> None:
+    ``append`` writes into the next slot, so a loop creates no Python object per step and the
+    memory stays flat for as long as the run's length was estimated right; a run that outgrows
+    its estimate (a continuous test that slowed down) doubles the array once in a while.
+    ``np.asarray(series)`` is the filled part.
+    """
+
+    def __init__(self, n: int, dtype=float) -> None:
+        self._a = np.empty(max(16, int(n)), dtype=dtype)
+        self._a.fill(0)   # touch every page now, not during the test
+        self.n = 0
+
+    def append(self, value) -> None:
+        if self.n == self._a.size:
+            self._a = np.concatenate([self._a, np.zeros_like(self._a)])
+        self._a[self.n] = value
+        self.n += 1
+
+    def __len__(self) -> int:
+        return self.n
+
+    def __array__(self, dtype=None, copy=None):
+        a = self._a[: self.n]
+        return a if dtype is None else a.astype(dtype, copy=False)
+
+
+class _Record:
+    """The per-step record of a run, in arrays allocated (and touched) before the first step.
+
+    A lab allocates its data buffers before the test: the run's memory is known at the start and
+    stays flat however long it runs, and the loop creates no Python object per step (no list of
+    boxed floats for the garbage collector to walk, which on a half-hour test paused the loop).
+    """
+
+    def __init__(self, n: int, one: bool, periodic: bool, n_act: int, response) -> None:
         self.one = one
         self.periodic = periodic
-        self.xd, self.xm, self.fm, self.u, self.xh, self.tx, self.tf = [], [], [], [], [], [], []
-        self.lateness, self.late_daq, self.latency = [], [], []
-        self.has_truth = True
+        act = (n,) if one else (n, n_act)
 
-    def add_truth(self, truth) -> None:
+        def buf(shape, dtype=float):
+            a = np.empty(shape, dtype=dtype)
+            a.fill(np.nan if dtype is float else 0)   # touch every page now, not during the test
+            return a
+
+        self.xd, self.xm, self.fm, self.u, self.tx, self.tf = (buf(act) for _ in range(6))
+        self.xh = buf((n,) + np.shape(response))
+        if periodic:
+            self.lateness, self.latency, self.late_daq = buf(n), buf(n), buf(n, bool)
+        self.has_truth = True
+        self.k = 0   # steps recorded
+
+    def add(self, k: int, xd, xm, fm, u, response, truth) -> None:
+        self.xd[k] = xd; self.xm[k] = xm; self.fm[k] = fm; self.u[k] = u; self.xh[k] = response  # noqa: E702
         if truth is None:
             self.has_truth = False
         elif self.has_truth:
-            self.tx.append(truth[0]); self.tf.append(truth[1])
+            self.tx[k] = truth[0]; self.tf[k] = truth[1]  # noqa: E702
+        self.k = k + 1
 
-    def add_timing(self, lateness: float, site) -> None:
-        self.lateness.append(lateness)
-        self.late_daq.append(site.late)
-        self.latency.append(site.latency)
+    def add_timing(self, k: int, lateness: float, site) -> None:
+        self.lateness[k] = lateness
+        self.late_daq[k] = site.late
+        self.latency[k] = site.latency
 
     def result(self, dt: float, reason: str | None, wall: float, clock) -> HybridResult:
-        arr = (lambda v: np.array(v, dtype=float))
+        n = self.k
         timing = None
         if self.periodic:
-            timing = LoopTiming(clock.period, arr(self.lateness), np.array(self.late_daq, dtype=bool),
-                                arr(self.latency), clock.skipped, clock.late)
-        truth = self.has_truth and len(self.tx) == len(self.xd)
-        return HybridResult(dt=dt, xd=arr(self.xd), xm=arr(self.xm), fm=arr(self.fm), u=arr(self.u),
-                            x_hybrid=np.array(self.xh), true_x=arr(self.tx) if truth else None,
-                            true_f=arr(self.tf) if truth else None, void=reason is not None,
+            timing = LoopTiming(clock.period, self.lateness[:n], self.late_daq[:n],
+                                self.latency[:n], clock.skipped, clock.late)
+        truth = self.has_truth
+        return HybridResult(dt=dt, xd=self.xd[:n], xm=self.xm[:n], fm=self.fm[:n],
+                            u=self.u[:n], x_hybrid=self.xh[:n],
+                            true_x=self.tx[:n] if truth else None,
+                            true_f=self.tf[:n] if truth else None, void=reason is not None,
                             void_reason=reason, wall_s=wall, timing=timing)

@@ -228,10 +228,12 @@ def _await_exit(commands: _Commands, watch: LivelinessWatch, timeout: float = 10
 
 
 def _open_recorder(defn, run_dir: Path, site: str, model=None):
-    from rths.sites.recorder import Recorder
+    from rths.sites.recorder import ProcessRecorder
     from rths.sites.test_definition import dump_toml
 
-    rec = Recorder(Path(run_dir) / f"{site}.mcap", site, dt=defn.dt,
+    # the encoding and writing run in a child process: none of it competes with the loop for the
+    # interpreter (bench/recorder_cost.py)
+    rec = ProcessRecorder(Path(run_dir) / f"{site}.mcap", site, dt=defn.dt,
                    n_actuators=model.substructure.n_actuators if model else 1, overwrite=True)
     rec.write_metadata("rths.test", {"toml": dump_toml(defn), "digest": digest(defn)})
     return rec

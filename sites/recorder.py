@@ -23,13 +23,15 @@ clock's epoch) and anything the caller adds (the resolved test definition, the o
 files go in as attachments.
 
 Design (``bench/recorder_cost.py`` measured the alternatives on this machine): the control loop
-only appends a tuple to a bounded :class:`collections.deque` (about 0.3 us per message); a writer
-thread drains it every few milliseconds, encodes JSON and hands the bytes to foxglove-sdk's Rust
-MCAP writer (about 1 us per message), yielding the interpreter every few dozen messages so the
-loop never waits long for it, and finishes a chunk at least every ``flush_interval`` (100 ms).
-A full queue drops the message and counts it (:attr:`Recorder.dropped`; the goal is zero).  A
-process killed with -9 leaves a file without its footer whose complete chunks
-:func:`rths.analysis.recording.read_recording` recovers: at most one flush interval is lost.
+only appends a tuple to a bounded :class:`collections.deque` (about 0.3 us per message).  In a
+:class:`Recorder` a writer thread drains it every few milliseconds, encodes JSON and hands the
+bytes to foxglove-sdk's Rust MCAP writer (about 1 us per message), and finishes a chunk at least
+every ``flush_interval`` (100 ms).  That thread shares the interpreter with the loop; the sites
+therefore use a :class:`ProcessRecorder`, whose thread only pickles small batches down a pipe to a
+child process that runs a :class:`Recorder` on them.  A full queue drops the message and counts it
+(:attr:`Recorder.dropped`; the goal is zero).  A writer killed with -9 leaves a file without its
+footer whose complete chunks :func:`rths.analysis.recording.read_recording` recovers (at most one
+flush interval is lost); a site killed with -9 leaves its recorder process to finish the file.
 
 The same foxglove context can feed a live view (:mod:`rths.sites.live`): the Foxglove app then
 sees the channels while they are recorded.
@@ -45,6 +47,8 @@ from __future__ import annotations
 import json
 import logging
 import math
+import os
+import pickle
 import threading
 import time
 from collections import deque
@@ -52,7 +56,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["Recorder", "record_run", "STREAMS", "SCHEMAS", "topic", "LOG_LEVELS", "PROFILE"]
+__all__ = ["Recorder", "ProcessRecorder", "record_run", "STREAMS", "SCHEMAS", "topic", "LOG_LEVELS", "PROFILE"]
 
 #: MCAP header profile of rths recordings
 PROFILE = "rths"
@@ -112,6 +116,7 @@ SCHEMAS: dict[str, dict] = {
 STREAMS = tuple(SCHEMAS)
 _ID = {s: i for i, s in enumerate(STREAMS)}
 _META, _ATTACH = -1, -2  # queue items that are not messages
+_COMPRESSION = ("zstd", "lz4", "none")
 
 
 def topic(site: str, stream: str) -> str:
@@ -252,9 +257,19 @@ class Recorder:
                  epoch_ns: int | None = None, queue_size: int = 1 << 18, flush_interval: float = 0.1,
                  metadata: dict | None = None, streams=None, context=None, overwrite: bool = False,
                  compression: str = "zstd") -> None:
-        import foxglove
-        from foxglove.mcap import MCAPCompression, MCAPWriteOptions
+        wanted = self._configure(path, site_name, dt, n_actuators, epoch_ns, queue_size, flush_interval,
+                                 streams, overwrite, compression)
+        self._open_writer(wanted, context, overwrite, compression)
+        site_meta = {"site": self.site, "dt": repr(self.dt), "n_actuators": str(self.n_actuators),
+                     "epoch_ns": str(self.epoch_ns), "streams": ",".join(wanted)}
+        site_meta.update({str(k): str(v) for k, v in (metadata or {}).items()})
+        self.write_metadata("rths.site", site_meta)
+        self._thread = threading.Thread(target=self._run, name=f"recorder-{self.site}", daemon=True)
+        self._thread.start()
 
+    def _configure(self, path, site_name, dt, n_actuators, epoch_ns, queue_size, flush_interval, streams,
+                   overwrite, compression) -> tuple[str, ...]:
+        """Check the arguments and set up the queue; returns the streams to record."""
         self.site = _check_site(site_name)
         self.path = Path(path)
         if not self.path.parent.is_dir():
@@ -267,9 +282,8 @@ class Recorder:
             raise ValueError(f"flush_interval must be in (0, 1] s, got {flush_interval!r}")
         if int(queue_size) < 1:
             raise ValueError(f"queue_size must be a positive number of messages, got {queue_size!r}")
-        comp = {"zstd": MCAPCompression.Zstd, "lz4": MCAPCompression.Lz4, "none": None}
-        if compression not in comp:
-            raise ValueError(f"compression must be one of {', '.join(comp)}, got {compression!r}")
+        if compression not in _COMPRESSION:
+            raise ValueError(f"compression must be one of {', '.join(_COMPRESSION)}, got {compression!r}")
         wanted = tuple(STREAMS if streams is None else streams)
         unknown = [s for s in wanted if s not in SCHEMAS]
         if unknown:
@@ -284,9 +298,20 @@ class Recorder:
         self.failed = 0           #: messages that could not be encoded (logged, skipped)
         self.high_water = 0       #: most messages waiting at once (seen by the writer)
         self._fault: str | None = None   # an injected fault (inject_fault)
+        self._q: deque = deque()
+        self._room = self.queue_size   # 0 once closed: later messages are counted as dropped
+        self._closed = False
+        self._stop = threading.Event()
+        return wanted
+
+    def _open_writer(self, wanted, context, overwrite: bool, compression: str) -> None:
+        import foxglove
+        from foxglove.mcap import MCAPCompression, MCAPWriteOptions
+
+        comp = {"zstd": MCAPCompression.Zstd, "lz4": MCAPCompression.Lz4, "none": None}[compression]
         self.context = context if context is not None else foxglove.Context()
         # compression_threads=0: compress in the writer thread, no extra thread pool on a small machine
-        opts = MCAPWriteOptions(compression=comp[compression], profile=PROFILE, compression_threads=0)
+        opts = MCAPWriteOptions(compression=comp, profile=PROFILE, compression_threads=0)
         self._writer = foxglove.open_mcap(self.path, allow_overwrite=overwrite, context=self.context,
                                           writer_options=opts)
         self._channels = [None] * len(STREAMS)
@@ -294,16 +319,6 @@ class Recorder:
             ch = foxglove.Channel(topic(self.site, s), schema=SCHEMAS[s], context=self.context,
                                   metadata={"site": self.site, "stream": s})
             self._channels[_ID[s]] = ch.base
-        self._q: deque = deque()
-        self._room = self.queue_size   # 0 once closed: later messages are counted as dropped
-        self._closed = False
-        self._stop = threading.Event()
-        site_meta = {"site": self.site, "dt": repr(self.dt), "n_actuators": str(self.n_actuators),
-                     "epoch_ns": str(self.epoch_ns), "streams": ",".join(wanted)}
-        site_meta.update({str(k): str(v) for k, v in (metadata or {}).items()})
-        self.write_metadata("rths.site", site_meta)
-        self._thread = threading.Thread(target=self._run, name=f"recorder-{self.site}", daemon=True)
-        self._thread.start()
 
     # -- the loop's side: append and return -----------------------------------------------------
     # The hot methods are written out (no helper calls): each costs well under a microsecond.
@@ -479,6 +494,164 @@ class Recorder:
                 "queue_size": self.queue_size, "path": str(self.path)}
 
 
+class ProcessRecorder(Recorder):
+    """A :class:`Recorder` whose encoding and MCAP writing run in a child process.
+
+    The loop's side is the same (``log_*`` append a tuple to a bounded deque and return); a
+    shipper thread sends the queued tuples, pickled in small batches, down a pipe to a child
+    process (``python -m rths.sites.recorder``) that runs a :class:`Recorder` on them.  The loop
+    process then never spends interpreter time on JSON or on the MCAP writer: what is left of the
+    recorder there is a deque append per message and a ``pickle.dumps`` of a few dozen tuples
+    every few milliseconds (``bench/recorder_cost.py`` measures both designs against no recorder).
+
+    The child ignores SIGINT and SIGTERM and ends when its pipe closes: when the site closes the
+    recorder, and also when the site process is killed, so a site killed with -9 still leaves a
+    file with its summary and footer.  A child that dies (``rths run --inject kill:recorder``
+    kills it with SIGKILL) or stalls (``stop:recorder``: SIGSTOP) is seen by
+    :class:`rths.sites.safety.RecorderWatch` through :attr:`alive` and :attr:`written`; a stalled
+    child fills its pipe, the shipper blocks (outside the interpreter lock) and the deque grows
+    to its bound, counting what it drops.
+
+    Parameters are those of :class:`Recorder` except ``context`` (a live view serves the zenoh
+    streams from its own process, :mod:`rths.sites.live`).
+    """
+
+    #: most messages pickled at once: the shipper holds the interpreter lock for one batch
+    BATCH = 128
+
+    def __init__(self, path, site_name: str, *, dt: float, n_actuators: int = 1,
+                 epoch_ns: int | None = None, queue_size: int = 1 << 18, flush_interval: float = 0.1,
+                 metadata: dict | None = None, streams=None, overwrite: bool = False,
+                 compression: str = "zstd") -> None:
+        import subprocess
+        import sys
+
+        wanted = self._configure(path, site_name, dt, n_actuators, epoch_ns, queue_size, flush_interval,
+                                 streams, overwrite, compression)
+        config = {"path": str(self.path), "site": self.site, "dt": self.dt, "n_actuators": self.n_actuators,
+                  "epoch_ns": self.epoch_ns, "queue_size": self.queue_size, "flush_interval": self.flush_interval,
+                  "metadata": {str(k): str(v) for k, v in (metadata or {}).items()}, "streams": list(wanted),
+                  "overwrite": bool(overwrite), "compression": compression}
+        self._proc = subprocess.Popen([sys.executable, "-m", "rths.sites.recorder", json.dumps(config)],
+                                      stdin=subprocess.PIPE, stdout=subprocess.PIPE, bufsize=0)
+        self.pid = self._proc.pid   #: the child process (fault injection, the soak's memory watch)
+        self._child: dict = {}
+        # the child says "ready" once its file is open: a recorder that cannot write fails here,
+        # before the test, not silently during it
+        if self._proc.stdout.readline().strip() != b"ready":
+            code = self._proc.wait()
+            raise RuntimeError(f"the recorder process of site {self.site} did not start (exit code {code}); "
+                               "its error is above")
+        self._thread = threading.Thread(target=self._run, name=f"recorder-{self.site}-shipper", daemon=True)
+        self._thread.start()
+
+    @property
+    def alive(self) -> bool:
+        """The shipper thread runs and the child process is alive."""
+        return self._thread.is_alive() and self._proc.poll() is None
+
+    def inject_fault(self, kind: str) -> None:
+        """``"kill"``: SIGKILL the child; ``"stop"``: SIGSTOP it until :meth:`close`."""
+        import signal
+
+        if kind not in ("kill", "stop"):
+            raise ValueError(f"recorder fault must be 'kill' or 'stop', got {kind!r}")
+        self._fault = kind
+        os.kill(self._proc.pid, signal.SIGKILL if kind == "kill" else signal.SIGSTOP)
+
+    def _run(self) -> None:
+        q, out, batch_size = self._q, self._proc.stdin, self.BATCH
+        while True:
+            stopping = self._stop.is_set()
+            self.high_water = max(self.high_water, len(q))
+            if q:
+                batch = [q.popleft() for _ in range(min(batch_size, len(q)))]
+                data = pickle.dumps(batch, protocol=pickle.HIGHEST_PROTOCOL)
+                try:
+                    _write_all(out, len(data).to_bytes(4, "little") + data)
+                except OSError:   # the child is gone: the watch sees it (alive is False)
+                    return
+                self.written += sum(1 for item in batch if item[0] >= 0)
+                continue
+            if stopping:
+                return
+            self._stop.wait(0.005)
+
+    def close(self) -> None:
+        """Ship what is queued, close the pipe and wait for the child's summary and footer."""
+        import signal
+        import subprocess
+
+        if self._closed:
+            return
+        self._closed = True
+        self._room = 0
+        if self._fault == "stop" and self._proc.poll() is None:   # a stalled child drains before its footer
+            os.kill(self._proc.pid, signal.SIGCONT)
+            self._fault = None
+        self._stop.set()
+        self._thread.join()
+        try:
+            out, _ = self._proc.communicate(timeout=60.0)   # closes the pipe: the child's EOF
+        except subprocess.TimeoutExpired:
+            self._proc.kill()
+            out, _ = self._proc.communicate()
+            log.warning("recorder %s: the writer process did not finish within 60 s; killed", self.site)
+        lines = (out or b"").decode(errors="replace").strip().splitlines()
+        try:
+            self._child = json.loads(lines[-1]) if lines else {}
+        except ValueError:
+            self._child = {}
+
+    def stats(self) -> dict:
+        """As :meth:`Recorder.stats`, with the child's counts (``written`` by the MCAP writer)."""
+        child = self._child
+        return {"written": child.get("written", 0), "dropped": self.dropped + child.get("dropped", 0),
+                "failed": child.get("failed", 0), "high_water": max(self.high_water, child.get("high_water", 0)),
+                "queue_size": self.queue_size, "path": str(self.path), "process": True}
+
+
+def _write_all(out, data: bytes) -> None:
+    view = memoryview(data)
+    while view:
+        n = out.write(view)
+        view = view[n:]
+
+
+def _serve_pipe(config_json: str) -> int:
+    """The recorder process: batches of queued tuples from stdin into a :class:`Recorder`."""
+    import signal
+    import sys
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)    # the site decides when recording ends
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    try:
+        os.nice(5)   # the control loops come first on a small machine
+    except OSError:
+        pass
+    c = json.loads(config_json)
+    rec = Recorder(c["path"], c["site"], dt=c["dt"], n_actuators=c["n_actuators"], epoch_ns=c["epoch_ns"],
+                   queue_size=c["queue_size"], flush_interval=c["flush_interval"], metadata=c["metadata"],
+                   streams=c["streams"], overwrite=c["overwrite"], compression=c["compression"])
+    print("ready", flush=True)
+    inp = sys.stdin.buffer
+    half = rec.queue_size // 2
+    try:
+        while len(head := inp.read(4)) == 4:
+            n = int.from_bytes(head, "little")
+            body = inp.read(n)
+            if len(body) < n:
+                break
+            for item in pickle.loads(body):
+                rec._put(item)
+            while rec.waiting > half and rec.alive:   # push back through the pipe, not into memory
+                time.sleep(0.005)
+    finally:
+        rec.close()
+        print(json.dumps(rec.stats()), flush=True)
+    return 0
+
+
 def record_run(recorder: Recorder, run, x_reference=None, *, outcome: bool = True) -> None:
     """Log a finished in-process run (:class:`rths.sites.hybrid.HybridResult`) step by step.
 
@@ -515,3 +688,9 @@ def record_run(recorder: Recorder, run, x_reference=None, *, outcome: bool = Tru
     if outcome:
         recorder.write_metadata("rths.outcome", {"void": str(bool(run.void)).lower(),
                                                  "void_reason": run.void_reason or "", "steps": str(n)})
+
+
+if __name__ == "__main__":   # the child of a ProcessRecorder
+    import sys
+
+    sys.exit(_serve_pipe(sys.argv[1]))

@@ -382,9 +382,15 @@ class LateDataMonitor:
         self.on_event = on_event
         self.reset()
 
+    #: transitions kept in :attr:`events` (all of them go to ``on_event``, i.e. the MCAP events
+    #: channel); a long test on a noisy link has tens of thousands, and memory must stay flat
+    KEEP_EVENTS = 1000
+
     def reset(self) -> None:
         self.state = ON_TIME
-        self.events: list[LateEvent] = []
+        self.events: list[LateEvent] = []   # the first KEEP_EVENTS transitions
+        self.n_events = 0
+        self.late_episodes = 0
         self.periods = {ON_TIME: 0, EXTRAPOLATING: 0, HOLDING: 0, ABORTED: 0}
         self.worst_late_s = 0.0
 
@@ -401,7 +407,10 @@ class LateDataMonitor:
                    HOLDING if late <= self.extrapolate_s + self.hold_s else ABORTED)
             if new != self.state:
                 ev = LateEvent(int(step), float(now_s), self.state, new, late)
-                self.events.append(ev)
+                self.n_events += 1
+                self.late_episodes += self.state == ON_TIME
+                if len(self.events) < self.KEEP_EVENTS:
+                    self.events.append(ev)
                 if self.on_event is not None:
                     self.on_event(ev)
                 self.state = new
@@ -410,8 +419,8 @@ class LateDataMonitor:
 
     def summary(self) -> dict:
         """Counts for the test summary."""
-        return {"state": self.state, "late_episodes": sum(1 for e in self.events if e.previous == ON_TIME),
-                "worst_late_ms": self.worst_late_s * 1e3, "events": len(self.events),
+        return {"state": self.state, "late_episodes": self.late_episodes,
+                "worst_late_ms": self.worst_late_s * 1e3, "events": self.n_events,
                 "periods": dict(self.periods)}
 
 

@@ -14,11 +14,14 @@ import pytest
 from mcap.reader import make_reader
 
 from rths.analysis.recording import read_site
-from rths.sites.recorder import SCHEMAS, STREAMS, Recorder
+from rths.sites.recorder import SCHEMAS, STREAMS, ProcessRecorder, Recorder
+
+#: both designs: the writer thread in the loop's process, and the writer process the sites use
+DESIGNS = pytest.mark.parametrize("design", [Recorder, ProcessRecorder], ids=["thread", "process"])
 
 
-def _write_every_stream(path, n=50):
-    rec = Recorder(path, "exp", dt=1 / 1024, n_actuators=2, metadata={"test": "every-stream"})
+def _write_every_stream(path, n=50, design=Recorder):
+    rec = design(path, "exp", dt=1 / 1024, n_actuators=2, metadata={"test": "every-stream"})
     for k in range(n):
         t = k / 1024
         rec.log_trial(k, t, np.array([1e-3 * k, -1e-3 * k]), [0.1, 0.2], (0.3, 0.4))
@@ -35,10 +38,11 @@ def _write_every_stream(path, n=50):
     return rec
 
 
-def test_every_channel_is_read_back_by_the_mcap_library_with_its_json_schema(tmp_path):
+@DESIGNS
+def test_every_channel_is_read_back_by_the_mcap_library_with_its_json_schema(tmp_path, design):
     path = tmp_path / "exp.mcap"
-    rec = _write_every_stream(path)
-    assert rec.dropped == 0
+    rec = _write_every_stream(path, design=design)
+    assert rec.dropped == 0 and rec.stats()["dropped"] == 0
     with open(path, "rb") as f:
         reader = make_reader(f)   # a complete file: summary and footer are there
         summary = reader.get_summary()
@@ -101,10 +105,11 @@ def test_a_full_queue_drops_and_counts_and_nothing_is_lost_silently(tmp_path):
     assert read_site(tmp_path / "a.mcap").streams["trial"]["k"].size == rec.written
 
 
-def test_the_writer_flushes_while_the_site_runs(tmp_path):
+@DESIGNS
+def test_the_writer_flushes_while_the_site_runs(tmp_path, design):
     """Messages logged are in complete chunks on disk within a few flush intervals, before close."""
     path = tmp_path / "a.mcap"
-    rec = Recorder(path, "num", dt=1e-3, flush_interval=0.05)
+    rec = design(path, "num", dt=1e-3, flush_interval=0.05)
     for k in range(200):
         rec.log_trial(k, k * 1e-3, 1e-3 * k)
     deadline = time.monotonic() + 10.0
@@ -208,3 +213,90 @@ def test_an_event_without_a_step_and_a_bad_message_never_stop_the_recording(tmp_
     assert list(site.streams["trial"]["k"]) == [1, 2, 3, 4]
     assert site.events[0]["message"] == "accepted the test" and site.events[0]["k"] is None
     assert rec.stats()["failed"] == 1
+
+
+_SITE = textwrap.dedent("""
+    import sys, time
+    from rths.sites.recorder import ProcessRecorder
+    rate = 1024.0
+    rec = ProcessRecorder(sys.argv[1], "exp", dt=1 / rate)
+    print("child", rec.pid, flush=True)
+    t0 = time.monotonic()
+    k = 0
+    while True:
+        t = k / rate
+        rec.log_trial(k, t, 1e-6 * k)
+        if k % 32 == 0:
+            print(k, flush=True)
+            wait = t0 + t - time.monotonic()
+            if wait > 0:
+                time.sleep(wait)
+        k += 1
+""")
+
+
+def test_a_site_killed_with_sigkill_leaves_a_complete_file_written_by_its_recorder_process(tmp_path):
+    """The writer process sees its pipe close when the site dies, and writes summary and footer."""
+    path = tmp_path / "site.mcap"
+    script = tmp_path / "site.py"
+    script.write_text(_SITE)
+    proc = subprocess.Popen([sys.executable, str(script), str(path)], stdout=subprocess.PIPE, text=True)
+    try:
+        child = int(proc.stdout.readline().split()[1])
+        k_seen = 0
+        while k_seen < 1024:
+            line = proc.stdout.readline()
+            assert line, "site ended early"
+            k_seen = int(line)
+        os.kill(proc.pid, signal.SIGKILL)
+    finally:
+        proc.kill()
+        proc.wait()
+    deadline = time.monotonic() + 30.0
+    while time.monotonic() < deadline and os.path.exists(f"/proc/{child}") and \
+            "zombie" not in open(f"/proc/{child}/status").read():
+        time.sleep(0.05)
+    with open(path, "rb") as f:        # complete: the summary-based reader reads it
+        n = sum(1 for _ in make_reader(f).iter_messages())
+    s = read_site(path)
+    assert s.complete
+    k = s.streams["trial"]["k"]
+    assert n == k.size and np.array_equal(k, np.arange(k.size))
+    assert np.array_equal(s.streams["trial"]["xd"][:, 0], 1e-6 * k)
+    # lost: what was still in the site's queue, a few shipper periods (5 ms) at 1024 Hz
+    assert k_seen - k[-1] <= 0.3 * 1024, (k_seen, k[-1])
+
+
+def test_a_recorder_process_killed_or_stopped_is_seen_and_what_it_wrote_stays(tmp_path):
+    from rths.sites.safety import RecorderWatch
+
+    killed = ProcessRecorder(tmp_path / "k.mcap", "exp", dt=1e-3, flush_interval=0.02)
+    for k in range(100):
+        killed.log_trial(k, k * 1e-3, 1e-3 * k)
+    time.sleep(0.5)
+    killed.inject_fault("kill")
+    deadline = time.monotonic() + 10.0
+    while killed.alive and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert not killed.alive
+    assert "stopped" in RecorderWatch(killed).check(100)
+    killed.close()
+    s = read_site(tmp_path / "k.mcap")
+    assert not s.complete and np.array_equal(s.streams["trial"]["k"], np.arange(100))
+
+    stopped = ProcessRecorder(tmp_path / "s.mcap", "exp", dt=1e-3, queue_size=1 << 20)
+    watch = RecorderWatch(stopped, stall_s=0.3)
+    stopped.inject_fault("stop")
+    why, k = None, 0
+    deadline = time.monotonic() + 20.0
+    while why is None and time.monotonic() < deadline:   # the pipe fills, the shipper blocks
+        for _ in range(256):
+            stopped.log_trial(k, k * 1e-3, 0.0, 0.0, 0.0)
+            k += 1
+        why = watch.check(k)
+        time.sleep(0.001)
+    assert why is not None and "wrote nothing" in why
+    assert stopped.alive            # stalled, not dead
+    stopped.close()                 # SIGCONT: everything queued is written before the footer
+    s = read_site(tmp_path / "s.mcap")
+    assert s.complete and s.streams["trial"]["k"].size == k == stopped.stats()["written"]

@@ -195,6 +195,24 @@ def test_late_data_monitor_transitions_and_events():
         LateDataMonitor(0.01, -1)
 
 
+def test_late_data_monitor_keeps_its_first_events_and_counts_them_all():
+    """A half-hour test on a noisy link makes tens of thousands of transitions: every one goes to
+    ``on_event`` (the MCAP events), the list kept in memory stays bounded, the counts are exact."""
+    seen = []
+    mon = LateDataMonitor(extrapolate_s=0.01, hold_s=0.02, on_event=seen.append)
+    episodes = 3 * LateDataMonitor.KEEP_EVENTS
+    k = 0
+    for _ in range(episodes):           # on time, then one late step: two transitions each
+        mon.update(k, k * 1e-3, 0.0)
+        mon.update(k + 1, (k + 1) * 1e-3, 0.002)
+        k += 2
+    assert len(seen) == 2 * episodes - 1   # the last episode is still late
+    assert len(mon.events) == LateDataMonitor.KEEP_EVENTS and mon.events == seen[:LateDataMonitor.KEEP_EVENTS]
+    summ = mon.summary()
+    assert summ["late_episodes"] == episodes and summ["events"] == 2 * episodes - 1
+    assert summ["periods"] == {ON_TIME: episodes, EXTRAPOLATING: episodes, HOLDING: 0, ABORTED: 0}
+
+
 def test_real_time_targets_extrapolate_exactly_then_hold_then_abort():
     """Quadratic targets: a late target is extrapolated exactly (order 2) up to the bound, then
     the command holds at the bound's value; a late target resumes; a long gap aborts."""
