@@ -145,7 +145,7 @@ def main(argv=None) -> int:
     ap.add_argument("--spacing", type=float, default=60.0, help="minimum seconds between faults")
     ap.add_argument("--faults", default=",".join(FAULTS),
                     help="comma-separated scenarios to inject ('' for none: memory and data only)")
-    ap.add_argument("--rate", type=float, default=256.0, help="the numerical site's step rate (Hz)")
+    ap.add_argument("--rate", type=float, default=1024.0, help="the numerical site's step rate (Hz)")
     ap.add_argument("--actuator-rate", type=float, default=1024.0,
                     help="the lab's loop rate (Hz), a multiple of --rate (multi-rate: the lab's "
                          "predictor-corrector fills the steps and its fast loop never waits on the link)")

@@ -308,6 +308,8 @@ def _finish(defn: TestDefinition, actor, report, say) -> int:
     if energy is not None:
         body["energy"] = {"fired": energy.fired, "fired_at": energy.fired_at, "created_J": energy.energy,
                           "loss_factor": energy.loss_factor}
+    if actor.recorder is not None:   # a full queue is counted and reported, never silent
+        body["recording"] = actor.recorder.stats()
     say(body)
     rec = actor.recorder
     if rec is not None:   # what the next morning's analysis needs that the streams do not carry

@@ -342,6 +342,8 @@ def _run(defn, model: NumericalModel, session, watch, commands: _Commands, say, 
             body["smith_model_error"] = site.smith.model_error
         if recorder is not None:
             recorder.write_metadata("rths.outcome", {"void": bool(run.void), "void_reason": run.void_reason or ""})
+    if recorder is not None:   # a full queue is counted and reported, never silent
+        body["recording"] = recorder.stats()
     say(_json_ready(body))
     return 0 if body["outcome"] == "completed" else 1
 

@@ -648,8 +648,19 @@ def _serve_pipe(config_json: str) -> int:
                 time.sleep(0.005)
     finally:
         rec.close()
-        print(json.dumps(rec.stats()), flush=True)
+        _report(json.dumps(rec.stats()))
     return 0
+
+
+def _report(line: str) -> None:
+    """The child's counts to the site; a site that was killed reads nothing, and that is fine."""
+    import sys
+
+    try:
+        print(line, flush=True)
+    except OSError:   # the pipe's reader is gone (the site died): the file is what matters
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())   # no second error when the interpreter flushes at exit
 
 
 def record_run(recorder: Recorder, run, x_reference=None, *, outcome: bool = True) -> None:

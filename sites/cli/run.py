@@ -445,6 +445,7 @@ def run(args) -> int:
         "sites": {name: {"pid": procs[name].pid, "exit_code": codes.get(name),
                          "log": f"{name}.log",
                          "mcap": f"{name}.mcap" if (run_dir / f"{name}.mcap").exists() else None,
+                         "recording": (outcome.reports.get(name) or {}).get("recording"),
                          "final_state": (outcome.reports.get(name) or {}).get("outcome")
                          or ("stopped" if name in ("emulator", "wan") else None)}
                   for name in procs},

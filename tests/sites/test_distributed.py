@@ -62,6 +62,9 @@ def test_lockstep_over_zenoh_equals_the_in_process_run(tmp_path):
     assert model["format"] == "rths.identified-model/1" and model["meta"]["identified_at"] == "experimental site"
     assert set(summary["sites"]) == {"numerical", "experimental"}
     assert all(s["exit_code"] == 0 and s["final_state"] == "completed" for s in summary["sites"].values())
+    # each site recorded through its writer process, and says what its queue dropped (nothing)
+    assert all(s["recording"]["process"] and s["recording"]["dropped"] == 0 and s["recording"]["written"] > 4096
+               for s in summary["sites"].values()), summary["sites"]
     assert (run_dir / "test.toml").is_file() and (run_dir / "numerical.mcap").is_file()
     assert summary["loop"]["steps"] == 4 * 1024 and summary["loop"]["predicted_steps"] == 0
     # the analysis of the recordings, the next morning: the same criteria as the live summary
