@@ -10,8 +10,8 @@ rides through (``spike:link``: the link stalls beyond a step; every other scenar
 - the resident memory (RSS) of every site process every 2 s, and its growth from the first to the
   last tenth of the run (goal: flat, under 10 %);
 - that every step ran is in both sites' MCAP files when read back (goal: no data lost);
-- that every fault was seen: injected without error, and the late data it caused counted by the
-  lab's clock (late-data episodes at least the number of faults).
+- that every fault was seen: injected without error, and the lab's late-data monitor going past
+  extrapolation (to holding) within a second of it, in test time (``lab_held_after_ms``).
 
     python bench/soak.py [--minutes 30] [--seed 0] [--spacing 60]
 
@@ -109,6 +109,36 @@ def watch_memory(runs_dir: Path, stop: threading.Event, samples: dict) -> None:
                     samples.setdefault(name, []).append((time.monotonic() - t0, kb))
 
 
+def fault_detections(summary: dict, exp_events: list, injections: list) -> list:
+    """For each injected link spike: how long after it the lab's late-data monitor went beyond
+    extrapolation (the transition to holding), in test time; None if not within a second.
+
+    The injection time is the coordinator's (seconds since it started); the test's clock starts
+    at the coordinator's ``start`` (within the few milliseconds the first trial takes).
+    """
+    import ast
+
+    start = next((t for t, site, state, _ in summary.get("events") or [] if site == "coordinator"
+                  and state == "start"), None)
+    holds = []
+    for e in exp_events:
+        msg = e.get("message", "")
+        if e.get("name") == "late-data" and msg.startswith("late data: "):
+            d = ast.literal_eval(msg[len("late data: "):])
+            if d.get("to") in ("holding", "aborted"):
+                holds.append(float(d["time_s"]))
+    out = []
+    for inj in injections:
+        at = inj.get("injected_at_s")
+        if at is None or start is None:
+            out.append(None)
+            continue
+        t_inj = at - start
+        after = [h - t_inj for h in holds if -0.05 <= h - t_inj <= 1.0]
+        out.append(round(min(after) * 1e3, 1) if after else None)
+    return out
+
+
 def growth(series: list[tuple[float, int]]) -> float | None:
     """RSS growth (%) from the median of the first tenth of the run to that of the last tenth."""
     if len(series) < 20:
@@ -203,8 +233,12 @@ def main(argv=None) -> int:
             "rss_growth_percent": {s: growth(v) for s, v in samples.items()},
             "rss_mib_max": {s: max(kb for _, kb in v) / 1024.0 for s, v in samples.items()},
         }
-        episodes = (out["late_data"] or {}).get("late_episodes", 0)
-        out["every_fault_seen"] = (out["faults_injected_without_error"] and episodes >= len(injections)) if injections else None
+        detected = fault_detections(summary, rec.sites["experimental"].events if "experimental" in rec.sites else [],
+                                    injections)
+        for row, ms in zip(out["faults"], detected):
+            row["lab_held_after_ms"] = ms   # the late-data monitor went past extrapolation
+        out["every_fault_seen"] = (bool(out["faults_injected_without_error"]) and all(ms is not None for ms in detected)
+                                   ) if injections else None
         out["memory_flat"] = all(g is not None and g < 10.0 for g in out["rss_growth_percent"].values())
         plot(samples, Path(args.out).with_name("soak_rss.png"))
         out["events"] = summary.get("events")

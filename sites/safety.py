@@ -115,7 +115,7 @@ class RecorderWatch:
         """None while the recorder works, else why the test must stop."""
         rec = self.recorder
         if not rec.alive:
-            return f"the {rec.site} site's recorder stopped at step {k} (its writer thread is gone)"
+            return f"the {rec.site} site's recorder stopped at step {k} (its writer is gone)"
         now = time.monotonic()
         if rec.written != self._written or not rec.waiting:
             self._written, self._since = rec.written, now
