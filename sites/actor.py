@@ -208,6 +208,8 @@ class ActorSite:
         if not one:
             raise ValueError("the real-time policies drive one actuator (use lockstep for several)")
         targets = RealTimeTargets(clock.period, policy.extrapolate_s, policy.hold_s, order=2, on_event=self._late_event)
+        # allocated before the first trial: the clock starts with it
+        lateness, late_daq, can_latency = StepSeries(n_steps), StepSeries(n_steps, bool), StepSeries(n_steps)
         buffer = JitterBuffer(policy.playout_s) if policy.name == "predicted" else None
         first = self._wait_trial(0, self.link_timeout * 4)   # the first trial starts the clock
         if first is None:
@@ -223,7 +225,6 @@ class ActorSite:
                 t = self._trials[k_early]
                 buffer.push(t.k, t, t.t_ns * 1e-9, time.time())
             self._trials.clear()
-        lateness, late_daq, can_latency = StepSeries(n_steps), StepSeries(n_steps, bool), StepSeries(n_steps)
         clock.start()
         history: list[tuple[float, float, float]] = []
         k = -1
@@ -298,12 +299,14 @@ class ActorSite:
 
         rep, local = self._rep, self.local
         one = local.n_actuators == 1
+        pace = int(policy.pace)
+        ticks = n_steps * pace   # the actuator periods of a run at real-time pace (more if it slows down)
+        lateness, late_daq, can_latency = StepSeries(ticks), StepSeries(ticks, bool), StepSeries(ticks)
         first = self._wait_trial(0, self.link_timeout * 4)
         if first is None:
             rep.state, rep.reason = "aborted", self.stop_reason
             return
         x0 = _values(first, one)[0]
-        pace = int(policy.pace)
         cta = ContinuousTimeAdvance(pace, clock.period, order=2, extrapolation_limit=policy.extrapolation_limit,
                                     max_hold_s=policy.max_hold_s, step_s=policy.step_s or clock.period * pace,
                                     on_event=self._late_event)
@@ -311,8 +314,6 @@ class ActorSite:
         gen = cta.generator
         queued = 0        # the newest target handed to the generator
         published = -1    # the newest daq sent
-        ticks = n_steps * pace   # the actuator periods of a run at real-time pace (more if it slows down)
-        lateness, late_daq, can_latency = StepSeries(ticks), StepSeries(ticks, bool), StepSeries(ticks)
         clock.start()
         j = 0
         while published < n_steps - 1:

@@ -372,8 +372,10 @@ def run_hybrid(numerical: NumericalSubstructure, site: ExperimentalSite, clock: 
     reason = limits.check(0, *trial, None)
     if reason is not None:
         raise ValueError(f"the first target is already out of bounds: {reason}")
-    site.set_trial(0, *trial, aux=numerical.aux)
+    # the record first: touching a half-hour test's buffers takes tens of milliseconds, which a
+    # lab whose clock starts at the first trial must not wait for
     rec = _Record(n, one, clock.period > 0, site.n_actuators, numerical.response)
+    site.set_trial(0, *trial, aux=numerical.aux)
     t0 = time.perf_counter()
     clock.start()
     try:

@@ -604,9 +604,10 @@ class ProcessRecorder(Recorder):
             self._child = {}
 
     def stats(self) -> dict:
-        """As :meth:`Recorder.stats`, with the child's counts (``written`` by the MCAP writer)."""
+        """As :meth:`Recorder.stats`: before :meth:`close`, ``written`` counts the messages shipped to
+        the writer process; after it, those the writer handed to the MCAP file (the child's count)."""
         child = self._child
-        return {"written": child.get("written", 0), "dropped": self.dropped + child.get("dropped", 0),
+        return {"written": child.get("written", self.written), "dropped": self.dropped + child.get("dropped", 0),
                 "failed": child.get("failed", 0), "high_water": max(self.high_water, child.get("high_water", 0)),
                 "queue_size": self.queue_size, "path": str(self.path), "process": True}
 
