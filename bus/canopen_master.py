@@ -124,6 +124,31 @@ class CanMaster:
         #: perf_counter time of the last SYNC and the seconds from it to the cycle's last TPDO
         self.sync_time = 0.0
         self.latency = float("nan")
+        #: devices besides the actuators (a damper's current driver) whose heartbeat and EMCY
+        #: this master watches like the actuators' (:meth:`watch`)
+        self.watched: list[int] = []
+        #: ``cob -> handler(data, counter) -> bool`` for those devices' TPDOs of every cycle:
+        #: :meth:`sync` waits for them too; the handler says whether the frame is the cycle's
+        self.cyclic_tpdos: dict[int, Any] = {}
+
+    def watch(self, node_id: int) -> None:
+        """Watch one more device's heartbeat and EMCY (a current driver beside the actuators).
+
+        Its heartbeat is waited for by :meth:`wait_for_nodes` and checked during the cycles like
+        the actuators'; its EMCY faults land in :attr:`fault`.
+        """
+        nid = check_node_id(node_id)
+        if nid in self.node_ids or nid in self.watched:
+            raise ValueError(f"node {nid} is already one of this master's nodes")
+        self.watched.append(nid)
+        if self._phase == "service":
+            self.network.subscribe(HEARTBEAT_BASE + nid, self._on_heartbeat)
+            self.network.subscribe(EMCY_BASE + nid, self._on_emcy)
+
+    @property
+    def all_ids(self) -> list[int]:
+        """The actuator nodes, then the watched devices."""
+        return self.node_ids + self.watched
 
     def _check_layout(self) -> None:
         expect = {"rpdo1": (Obj.POSITION_SETPOINT, Obj.SETPOINT_COUNTER),
@@ -151,13 +176,13 @@ class CanMaster:
         on = phase == "service"
         if on and self._phase != "service":
             self.network.notifier = can.Notifier(self.bus, self.network.listeners, 0.02)
-            for nid in self.node_ids:
+            for nid in self.all_ids:
                 self.network.subscribe(HEARTBEAT_BASE + nid, self._on_heartbeat)
                 self.network.subscribe(EMCY_BASE + nid, self._on_emcy)
         elif not on and self._phase == "service":
             self.network.notifier.stop(2.0)
             self.network.notifier = None
-            for nid in self.node_ids:
+            for nid in self.all_ids:
                 self.network.unsubscribe(HEARTBEAT_BASE + nid, self._on_heartbeat)
                 self.network.unsubscribe(EMCY_BASE + nid, self._on_emcy)
         self._phase = phase
@@ -188,10 +213,10 @@ class CanMaster:
         self.set_phase("service")
         end = time.monotonic() + timeout
         while time.monotonic() < end:
-            if all(n in self.last_heartbeat for n in self.node_ids):
+            if all(n in self.last_heartbeat for n in self.all_ids):
                 return
             time.sleep(0.005)
-        missing = [n for n in self.node_ids if n not in self.last_heartbeat]
+        missing = [n for n in self.all_ids if n not in self.last_heartbeat]
         raise LinkSilentError(f"CAN nodes {missing} sent no heartbeat within {timeout:.1f} s on {self.bus.channel_info}")
 
     def sdo_read(self, node_id: int, key: tuple[int, int]):
@@ -367,7 +392,9 @@ class CanMaster:
         got1, got2 = [False] * n, [False] * n
         opt = self._opt   # TPDO3 (acceleration), TPDO4 (an emulator's truth), where sent
         got_opt: set[int] = set()
-        need = 2 * n + len(opt)
+        extra = self.cyclic_tpdos
+        got_extra: set[int] = set()
+        need = 2 * n + len(opt) + len(extra)
         recv, clock = self.bus.recv, time.monotonic
         t1, t2 = self._tpdo1_ids, self._tpdo2_ids
         u1, u2 = _strict(self.tpdo1), _strict(self.tpdo2)
@@ -405,6 +432,12 @@ class CanMaster:
                 if self._counter_ok(counter, want, cob) and cob not in got_opt:
                     values[i] = value * unit
                     got_opt.add(cob)
+                    need -= 1
+                continue
+            handler = extra.get(cob)
+            if handler is not None:
+                if handler(msg.data, want) and cob not in got_extra:
+                    got_extra.add(cob)
                     need -= 1
                 continue
             self._other(cob, msg.data)
@@ -445,7 +478,7 @@ class CanMaster:
 
     def _check_heartbeats(self, now: float) -> None:
         limit = self.heartbeat_timeout
-        for nid in self.node_ids:
+        for nid in self.all_ids:
             last = self.last_heartbeat.get(nid)
             if last is not None and now - last > limit:
                 raise LinkSilentError(

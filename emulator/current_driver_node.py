@@ -197,6 +197,13 @@ class CurrentDriverNode(PdoDevice):
         self.nmt = NmtState.STOPPED
         return [self._emcy_frame(0xFF10), (HEARTBEAT_BASE + self.node_id, bytes((NmtState.STOPPED,)))]
 
+    def attach(self, damper: DamperCurrent) -> None:
+        """Drive ``damper`` from now on (a host that rebuilt its physics), with the driver
+        parameters this node holds (0x2120) and the set-point it applies."""
+        self.damper = damper
+        self._sync_driver_parameters()
+        damper.set_current_command(self.setpoint)
+
     # ------------------------------------------------------------------ frame intake
     def handle(self, cob_id: int, data: bytes, now: float) -> list[Frame]:
         """Consume one frame addressed to this node (NMT, SDO, RPDO); return frames to send.

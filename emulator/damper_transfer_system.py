@@ -155,6 +155,11 @@ class MRDamperTransferSystem(TransferSystem):
         return np.array(self._s + (self.current,))
 
     @property
+    def spool_position(self) -> float:
+        """The servo-valve's spool position (m): CiA 408's 0x6301 on a CAN node."""
+        return self._s[0]
+
+    @property
     def displacement(self) -> float:
         return self._s[3]
 

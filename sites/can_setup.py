@@ -7,6 +7,10 @@ nodes (:class:`~rths.bus.canopen_master.CanMaster`), the step is a SYNC, and the
 the TPDOs of that cycle.  :func:`open_can_setup` opens one on a bus URL and, on request, starts
 the emulator host behind it (a thread for ``virtual:``, a separate ``rths emulator`` process
 otherwise); everything it opened is closed by :meth:`CanSetup.close` in reverse order.
+
+A setup may drive one device besides the actuators: an MR damper's current driver
+(:class:`~rths.bus.current_driver.CurrentDriverClient`), whose set-point is the trial's auxiliary
+command (:meth:`CanSetup.auxiliary`) and whose actual current is :attr:`CanSetup.current`.
 """
 
 from __future__ import annotations
@@ -47,6 +51,8 @@ class CanSetup:
         The measurement chain of an emulator this setup started (for :meth:`ideal_sensor_error`).
     emulator_process : subprocess.Popen, optional
         The ``rths emulator`` process this setup started.
+    driver : CurrentDriverClient, optional
+        An MR damper's current driver on the same bus: :meth:`auxiliary` sends its set-point.
     """
 
     #: command (RPDO) and measurement (SYNC, TPDOs) are two halves of a step on the wire
@@ -56,8 +62,10 @@ class CanSetup:
     poll_tpdos = True
 
     def __init__(self, master: CanMaster, *, resources: ExitStack | None = None, sensor_replica=None,
-                 emulator_process: subprocess.Popen | None = None, emulator_host=None, truth: bool = False) -> None:
+                 emulator_process: subprocess.Popen | None = None, emulator_host=None, truth: bool = False,
+                 driver=None) -> None:
         self.master = master
+        self.driver = driver
         self.n_actuators = len(master.node_ids)
         self._resources = resources or ExitStack()
         self._sensor_replica = sensor_replica
@@ -81,6 +89,8 @@ class CanSetup:
         """
         m = self.master
         m.halt()
+        if self.driver is not None:   # zero current (its fail-safe) before the physics is reset
+            self.driver.halt()
         first = m.node_ids[0]
         m.sdo_write(first, Obj.RESET_PHYSICS, 1)  # one host-wide physics
         for nid in m.node_ids:
@@ -92,6 +102,8 @@ class CanSetup:
             m.enable_truth()
         self._poll = period > 0 and self.poll_tpdos
         m.start()
+        if self.driver is not None:
+            self.driver.start()
         self.void, self.void_reason, self.k, self.late = False, None, 0, False
         m.x = [0.0] * self.n_actuators
         m.f = [0.0] * self.n_actuators
@@ -100,6 +112,8 @@ class CanSetup:
         """Soft abort: every node to HOLD (NMT pre-operational); the device state they report."""
         m = self.master
         m.halt()
+        if self.driver is not None:
+            self.driver.halt()
         states = {status_state(m.sdo_read(nid, Obj.STATUS_WORD)).name for nid in m.node_ids}
         return states.pop() if len(states) == 1 else ",".join(sorted(states))
 
@@ -110,6 +124,8 @@ class CanSetup:
         self._closed = True
         try:
             self.master.halt()
+            if self.driver is not None:
+                self.driver.halt()
             if self.period:
                 self.master.declare_period(0.0)
         except Exception as exc:  # noqa: BLE001 - closing after a failure must not raise again
@@ -138,7 +154,7 @@ class CanSetup:
         m = self.master
         if deadline is None:
             if not m.sync(time.monotonic() + m.tpdo_timeout):
-                raise TimeoutError(m.missing_tpdos_message())
+                raise TimeoutError(m.missing_tpdos_message() + self._driver_hint())
             self.late = False
         else:
             self.late = not m.sync(deadline, poll=self._poll)
@@ -155,9 +171,27 @@ class CanSetup:
         return self.measure()
 
     def auxiliary(self, aux) -> None:
-        """No auxiliary device on this bus yet (a damper's current driver node is emulated in process)."""
-        raise ValueError(f"the CAN setup drives the actuators only; auxiliary commands {list(aux)} have no node "
-                         "(run the MR damper tests with the emulated setup)")
+        """The auxiliary command of the coming step: the MR damper's current set-point ``aux[0]``
+        (A), an RPDO to the current driver applied at the next SYNC with the actuator's."""
+        values = np.asarray(aux, dtype=float).reshape(-1)
+        if self.driver is None:
+            raise ValueError(f"this CAN setup drives the actuator nodes {self.master.node_ids} only: the auxiliary "
+                             f"command {values.tolist()} has no device; give the emulator a damper "
+                             '(plant = "mr_damper") or open_can_setup(driver_node=ID) for a current driver on the bus')
+        if values.size != 1:
+            raise ValueError(f"the current driver takes one auxiliary command (the current in A), got {values.size}")
+        self.driver.send(float(values[0]))
+
+    @property
+    def current(self) -> float | None:
+        """The damper's actual coil current (A) its driver reported for the last cycle; None without one."""
+        return None if self.driver is None else self.driver.actual
+
+    def _driver_hint(self) -> str:
+        d = self.driver
+        if d is None or d.cycle == self.master.k & 0xFFFF:
+            return ""
+        return f"; the current driver node {d.node_id} sent no TPDO of it (its last is of cycle {d.cycle})"
 
     @property
     def latency(self) -> float:
@@ -174,6 +208,9 @@ class CanSetup:
             if state != DeviceState.ACTIVE:
                 self.void, self.void_reason = True, f"void at step {self.k}: node {nid} in {state.name}"
                 return
+        problem = self.driver.problem() if self.driver is not None else None
+        if problem is not None:
+            self.void, self.void_reason = True, f"void at step {self.k}: {problem}"
 
     # ------------------------------------------------------------------ what the setup knows
     def truth(self):
@@ -211,7 +248,8 @@ def open_can_setup(url: str, *, config=None, node_ids: Sequence[int] | None = No
                    noise: bool | None = None, quantize: bool | None = None,
                    heartbeat_timeout: float = 0.5, tpdo_timeout: float = 2.0,
                    boot_timeout: float = 30.0, spin: float | None = None,
-                   emulator_stderr=None, replica: bool | None = None) -> CanSetup:
+                   emulator_stderr=None, replica: bool | None = None,
+                   driver_node: int | None = None) -> CanSetup:
     """Open a :class:`CanSetup` on the bus ``url``, optionally with its own emulator.
 
     Parameters
@@ -250,6 +288,10 @@ def open_can_setup(url: str, *, config=None, node_ids: Sequence[int] | None = No
         diagnostic TPDO4 (:meth:`CanSetup.truth`, for ``J2_true``); default: only for an emulator
         this call starts.  True for nodes started elsewhere from the same configuration
         (``rths run`` starts the emulator as a process of its own).
+    driver_node : int, optional
+        The node id of an MR damper's current driver on the bus (default: the ``damper`` of
+        ``config``, if it has one): the setup NMT-starts it, watches its heartbeat and EMCY, and
+        sends its set-point as the auxiliary command of every step.
     """
     from rths.sites.emulator_host import DEFAULT_SPIN, EmulatorHost, host_config
     from rths.sites.emulator_host import spawn_emulator as spawn
@@ -259,9 +301,16 @@ def open_can_setup(url: str, *, config=None, node_ids: Sequence[int] | None = No
         raise ValueError(f"in_process=False: a virtual bus ({url}) exists only inside this process")
     cfg = _configured(host_config(config), params=params, dt=dt, seed=seed, noise=noise, quantize=quantize)
     ids = list(node_ids) if node_ids is not None else [n.node_id for n in cfg.nodes]
+    if driver_node is None and cfg.damper is not None:
+        driver_node = cfg.damper.node_id
     with ExitStack() as stack:
         bus = stack.enter_context(open_bus(url))
         master = CanMaster(bus, ids, heartbeat_timeout=heartbeat_timeout, tpdo_timeout=tpdo_timeout)
+        driver = None
+        if driver_node is not None:
+            from rths.bus.current_driver import CurrentDriverClient
+
+            driver = CurrentDriverClient(master, driver_node)
         master.set_phase("service")  # heartbeats are heard from the start
         proc = host = None
         if spawn_emulator:
@@ -277,9 +326,11 @@ def open_can_setup(url: str, *, config=None, node_ids: Sequence[int] | None = No
                 stack.callback(_stop, proc)
         master.wait_for_nodes(boot_timeout)
         master.check_devices()
+        if driver is not None:
+            driver.check_device()
         known = spawn_emulator if replica is None else replica   # the nodes are the emulator of cfg
         setup = CanSetup(master, resources=stack.pop_all(), sensor_replica=_sensor_replica(cfg) if known else None,
-                         emulator_process=proc, emulator_host=host, truth=known)
+                         emulator_process=proc, emulator_host=host, truth=known, driver=driver)
     try:
         setup.reset()
     except BaseException:
@@ -295,7 +346,7 @@ def _refuse_if_taken(master: CanMaster, url: str, listen: float = 0.35) -> None:
 
     end = time.monotonic() + listen
     while time.monotonic() < end:
-        taken = sorted(n for n in master.node_ids if n in master.last_heartbeat)
+        taken = sorted(n for n in master.all_ids if n in master.last_heartbeat)
         if taken:
             raise UserError(f"CAN nodes {taken} already answer on {url} (another emulator, or real devices): stop "
                             "them, use another bus (udp:GROUP@PORT), or drive them without starting an emulator")

@@ -21,6 +21,12 @@ per node, coupled through the specimen like the linear plant.  Each node's physi
 ``ServoHydraulicActuator.matched_to(params, **physical)``: its linearisation about rest is the
 node's benchmark parameter set (``params``), and ``physical`` overrides the free choices
 (supply pressure, piston area, bulk modulus, spool stroke, rated current, no-load velocity).
+``"mr_damper"`` is the large actuator pushing a 200 kN MR damper
+(:class:`~rths.emulator.damper_transfer_system.MRDamperTransferSystem`) behind one actuator node,
+with the damper's current driver as a second node of its own
+(:class:`~rths.emulator.current_driver_node.CurrentDriverNode`, :class:`DamperConfig`): on every
+SYNC the driver applies its set-point, the actuator node its command, the coupled physics
+advances, and both send their TPDOs; the actuator node's load cell reads the damper force.
 """
 
 from __future__ import annotations
@@ -48,6 +54,7 @@ from rths.bus.canopen_proto import (
 )
 
 from rths.emulator.can_node import CanNode, Frame
+from rths.emulator.current_driver_node import CurrentDriverNode, DriverObj
 from rths.emulator.limits import Limits
 from rths.emulator.sensors import NOISE_RMS_F, NOISE_RMS_X, BandLimitedNoise
 from rths.emulator.setup import benchmark_setup
@@ -59,7 +66,7 @@ from rths.emulator.transfer_system import (BENCHMARK_PARAMS, LinearTransferSyste
 #: Default polling lead before an expected SYNC (s); see :class:`EmulatorHost`.
 DEFAULT_SPIN = 400e-6
 
-__all__ = ["DEFAULT_SPIN", "NodeConfig", "SpecimenConfig", "HostConfig", "EmulatorHost", "load_host_config",
+__all__ = ["DEFAULT_SPIN", "NodeConfig", "SpecimenConfig", "DamperConfig", "HostConfig", "EmulatorHost", "load_host_config",
            "host_config", "serve_emulator", "spawn_emulator", "stop_process", "die_with_parent", "node_ids"]
 
 _MODES = {"axis_position": ControlMode.AXIS_POSITION, "closed_loop_spool": ControlMode.CLOSED_LOOP_SPOOL}
@@ -138,6 +145,51 @@ class SpecimenConfig(BaseModel):
     K: list[list[float]]
 
 
+class DamperConfig(BaseModel):
+    """The MR damper specimen of ``plant = "mr_damper"`` and its current driver node.
+
+    ``params`` names the damper model (the 200 kN class fit,
+    :data:`~rths.emulator.mr_damper.LARGE_SCALE_DAMPER`); ``time_constant``, ``rated_current`` and
+    ``setpoint_range`` are the driver's (:class:`~rths.emulator.mr_damper.CurrentDriver`, its
+    0x2120 objects); ``node_id`` the driver's CANopen node, beside the actuator node.
+    """
+
+    model_config = ConfigDict(extra="forbid")
+
+    node_id: int = Field(2, ge=1, le=127)
+    params: Literal["large-scale"] = "large-scale"
+    time_constant: float = Field(0.025, gt=0)
+    rated_current: float = Field(2.5, gt=0)
+    setpoint_range: float = Field(5.0, gt=0)
+    heartbeat_ms: int = Field(100, ge=0, le=65535)
+    rpdo_timeout_ms: int = Field(0, ge=0, le=65535)
+
+    @model_validator(mode="after")
+    def _range(self) -> "DamperConfig":
+        if self.setpoint_range < self.rated_current:
+            raise ValueError(f"setpoint_range {self.setpoint_range} A must cover rated_current {self.rated_current} A")
+        return self
+
+    def driver(self):
+        """The :class:`~rths.emulator.mr_damper.CurrentDriver` of this configuration."""
+        from rths.emulator.mr_damper import CurrentDriver
+
+        return CurrentDriver(self.time_constant, self.rated_current, self.setpoint_range)
+
+    def settings(self) -> dict[tuple[int, int], Any]:
+        """Initial object values of the driver node."""
+        return {DriverObj.HEARTBEAT_TIME: self.heartbeat_ms, DriverObj.RPDO1_EVENT_TIMER: self.rpdo_timeout_ms,
+                DriverObj.TIME_CONSTANT: self.time_constant, DriverObj.RATED_CURRENT: self.rated_current,
+                DriverObj.SETPOINT_RANGE: self.setpoint_range}
+
+
+#: What an actuator node of ``plant = "mr_damper"`` defaults to where its configuration says
+#: nothing: the large actuator's limits and the large-scale setup's sensor noise (the values of
+#: :func:`rths.sites.experiments.mr_damper.damper_setup`).
+_DAMPER_NODE_DEFAULTS = {"stroke": 0.15, "velocity": 0.8, "force": 2.5e5,
+                         "noise_displacement": 5e-5, "noise_force": 150.0}
+
+
 class HostConfig(BaseModel):
     """The emulator host: plant, physics rate, SYNC sub-steps, noise seed, nodes, specimen.
 
@@ -149,7 +201,7 @@ class HostConfig(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    plant: Literal["benchmark", "physical"] = "benchmark"
+    plant: Literal["benchmark", "physical", "mr_damper"] = "benchmark"
     substeps: int = Field(8, ge=1, le=64)
     sample_rate: float = Field(4096.0, gt=0)
     samples_per_sync: int = Field(1, ge=1, le=255)
@@ -159,6 +211,7 @@ class HostConfig(BaseModel):
     literal_force_range: bool = False
     nodes: list[NodeConfig] = Field(default_factory=lambda: [NodeConfig()])
     specimen: Optional[SpecimenConfig] = None
+    damper: Optional[DamperConfig] = None
 
     @model_validator(mode="after")
     def _consistent(self) -> "HostConfig":
@@ -167,6 +220,10 @@ class HostConfig(BaseModel):
             raise ValueError("nodes: give at least one node")
         if len(set(ids)) != len(ids):
             raise ValueError(f"nodes: node ids must be unique, got {ids}")
+        if self.plant == "mr_damper":
+            self._damper_plant(ids)
+        elif self.damper is not None:
+            raise ValueError('damper: only plant = "mr_damper" has an MR damper; set plant = "mr_damper" or drop it')
         if self.plant != "physical":
             for i, node in enumerate(self.nodes):
                 if node.physical:
@@ -181,6 +238,30 @@ class HostConfig(BaseModel):
                         "and column per node, in node order"
                     )
         return self
+
+    def _damper_plant(self, ids: list[int]) -> None:
+        """``plant = "mr_damper"``: one actuator node, no linear specimen, the driver on its own id."""
+        if len(ids) != 1:
+            raise ValueError(f"nodes: the MR damper plant has one actuator node, got {len(ids)}")
+        if self.specimen is not None:
+            raise ValueError('specimen: the MR damper is the specimen of plant = "mr_damper"; drop [specimen]')
+        node = self.nodes[0]
+        if node.params or node.physical or node.shake_table:
+            raise ValueError("nodes.0: the MR damper plant's actuator is the large-scale one; drop params, "
+                             "physical and shake_table")
+        if self.damper is None:
+            self.damper = DamperConfig(node_id=2 if ids[0] != 2 else 3)
+        if self.damper.node_id in ids:
+            raise ValueError(f"damper.node_id {self.damper.node_id} is the actuator node's; give the driver "
+                             "an id of its own")
+        unset = {k: v for k, v in _DAMPER_NODE_DEFAULTS.items() if k not in node.model_fields_set}
+        if unset:
+            self.nodes[0] = node.model_copy(update=unset)
+            self.nodes[0].model_fields_set.update(unset)
+
+    def device_ids(self) -> list[int]:
+        """Every node id on the bus: the actuator nodes, then the damper's current driver."""
+        return [n.node_id for n in self.nodes] + ([self.damper.node_id] if self.damper is not None else [])
 
 
 def host_config(config: HostConfig | dict | str | Path | None) -> HostConfig:
@@ -266,23 +347,33 @@ class EmulatorHost:
         cfg = self.config
         self.dt = 1.0 / cfg.sample_rate
         self.params = [n.servo_params() for n in cfg.nodes]
+        if cfg.plant == "mr_damper":   # the large actuator: command gain 1
+            from rths.emulator.damper_transfer_system import LARGE_SCALE_ACTUATOR_PARAMS
+
+            self.params = [LARGE_SCALE_ACTUATOR_PARAMS]
         self.nodes = [CanNode(n.node_id, self.dt, p.gain, n.settings())
                       for n, p in zip(cfg.nodes, self.params)]
+        #: the MR damper's current driver node (``plant = "mr_damper"``), else None
+        self.driver: CurrentDriverNode | None = None
         for node in self.nodes:
             node.store[Obj.SAMPLES_PER_SYNC] = cfg.samples_per_sync
             node.store[Obj.NOISE_SEED] = cfg.seed or 0
             node.store[Obj.NOISE_ENABLED] = int(cfg.noise)
             node.on_physics_change = self._physics_changed
-        self.by_id = {node.node_id: node for node in self.nodes}
         self.syncs = 0
         #: fault injection (``rths run --inject can:drop``): TPDOs are not sent before this
         #: clock time, and counted in :attr:`dropped_frames`
         self.drop_until = -math.inf
         self.dropped_frames = 0
+        #: nodes powered off by fault injection (:meth:`power_off`): they send nothing
+        self.powered_off: set[int] = set()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._rebuild()
-        self._route: dict[int, CanNode] = {}
+        #: every device on the bus: the actuator nodes, then the current driver
+        self.devices = self.nodes + ([self.driver] if self.driver is not None else [])
+        self.by_id = {node.node_id: node for node in self.devices}
+        self._route: dict[int, CanNode | CurrentDriverNode] = {}
 
     # ------------------------------------------------------------------ physics
     def _rebuild(self) -> None:
@@ -292,11 +383,19 @@ class EmulatorHost:
         seed = self.nodes[0].store[Obj.NOISE_SEED] if cfg.seed is not None else None
         on = [bool(node.store[Obj.NOISE_ENABLED]) for node in self.nodes]
         inf = math.inf
-        # the benchmark's measurement chain, exactly as rths.emulator.benchmark_setup builds it;
         # the nodes check their own limits (0x2030), so the setup's never void the run
-        self.setup = setup = benchmark_setup(
-            dt=self.dt, seed=seed, noise=any(on), quantize=cfg.quantize, transfer_system=ts,
-            limits=Limits(inf, inf, inf), literal_force_range=cfg.literal_force_range)
+        if cfg.plant == "mr_damper":
+            # the large-scale setup's chain, exactly as the in-process MR damper experiments build it
+            from rths.sites.experiments.mr_damper import damper_setup
+
+            self.setup = setup = damper_setup(self.dt, seed, noise=any(on), quantize=cfg.quantize,
+                                              limits=Limits(inf, inf, inf))
+            setup.transfer_system = ts
+        else:
+            # the benchmark's measurement chain, exactly as rths.emulator.benchmark_setup builds it
+            self.setup = setup = benchmark_setup(
+                dt=self.dt, seed=seed, noise=any(on), quantize=cfg.quantize, transfer_system=ts,
+                limits=Limits(inf, inf, inf), literal_force_range=cfg.literal_force_range)
         rx = np.array([node.store[Obj.NOISE_DISPLACEMENT] * e for node, e in zip(self.nodes, on)])
         rf = np.array([node.store[Obj.NOISE_FORCE] * e for node, e in zip(self.nodes, on)])
         if not (np.all(rx == setup.noise_x.rms) and np.all(rf == setup.noise_f.rms)):
@@ -320,6 +419,8 @@ class EmulatorHost:
             for node in self.nodes:
                 node.spool_feedback = None  # no spool state: 0x6301 is the valve input
             return LinearTransferSystem(self.params if n > 1 else self.params[0], self.dt, specimen)
+        if cfg.plant == "mr_damper":
+            return self._damper_plant()
         if specimen is None:  # as the linear plant: each node's own spring-mass, uncoupled
             p = self.params
             specimen = Specimen.diagonal([q.me for q in p], [q.ce for q in p], [q.ke for q in p])
@@ -328,6 +429,38 @@ class EmulatorHost:
         for i, (node, act) in enumerate(zip(self.nodes, actuators)):
             node.spool_feedback = _spool_fraction(ts, i, act.valve.spool_limit)
         return ts
+
+    def _damper_plant(self) -> TransferSystem:
+        """The actuator pushing the MR damper, and its current driver node wired to the damper.
+
+        A rebuilt plant (new noise settings, a node reset) keeps the driver node and its object
+        dictionary: the driver parameters it holds (0x2120) go to the new damper.
+        """
+        from rths.emulator.damper_transfer_system import LARGE_SCALE_ACTUATOR, MRDamperTransferSystem
+        from rths.emulator.mr_damper import LARGE_SCALE_DAMPER
+
+        cfg = self.config
+        dcfg = cfg.damper
+        ts = MRDamperTransferSystem(LARGE_SCALE_ACTUATOR, LARGE_SCALE_DAMPER, dcfg.driver(), self.dt,
+                                    substeps=cfg.substeps)
+        self.nodes[0].spool_feedback = _spool_fraction(ts, 0, LARGE_SCALE_ACTUATOR.valve.spool_limit)
+        if self.driver is None:
+            self.driver = CurrentDriverNode(dcfg.node_id, self.dt, ts, dcfg.settings())
+        else:
+            self.driver.attach(ts)
+        return ts
+
+    def power_off(self, node_id: int) -> None:
+        """Fault injection: the device ``node_id`` loses power (a driver's supply, a cut cable).
+
+        It sends nothing from now on, not even a heartbeat; a current driver's coil current
+        decays to zero (the damper falls back to passive-off, as without power).
+        """
+        if node_id not in self.by_id:
+            raise ValueError(f"node {node_id}: not on this host (nodes {sorted(self.by_id)})")
+        self.powered_off.add(node_id)
+        if self.driver is not None and node_id == self.driver.node_id:
+            self.driver.damper.set_current_command(0.0)
 
     def _physics_changed(self, node: CanNode) -> None:
         if node.store[Obj.RESET_PHYSICS]:
@@ -342,35 +475,35 @@ class EmulatorHost:
     def boot(self) -> None:
         """Power on every node (boot-up messages)."""
         now = self.clock()
-        for node in self.nodes:
-            self._send(node.boot(now))
+        for node in self.devices:
+            self._send(node.boot(now), node)
         self._reroute()
 
     def poll(self, timeout: float = 0.01) -> None:
         """Receive and handle at most one frame, then the time-driven duties."""
         now = self.clock()
-        deadline = min(node.next_deadline() for node in self.nodes)
+        deadline = min(node.next_deadline() for node in self.devices)
         msg = self.bus.recv(max(0.0, min(timeout, deadline - now)))
         now = self.clock()
         if msg is not None and not msg.is_error_frame and not msg.is_remote_frame:
             self.handle(msg.arbitration_id, msg.data, now)
-        for node in self.nodes:
+        for node in self.devices:
             frames = node.tick(now)
             if frames:
-                self._send(frames)
+                self._send(frames, node)
 
     def handle(self, cob_id: int, data: bytes, now: float) -> None:
         """Handle one received frame."""
         if cob_id == SYNC_ID:
             self._sync(now)
         elif cob_id == NMT_ID:
-            for node in self.nodes:
-                self._send(node.handle(cob_id, data, now))
+            for node in self.devices:
+                self._send(node.handle(cob_id, data, now), node)
             self._reroute()
         else:
             node = self._route.get(cob_id)
             if node is not None:
-                self._send(node.handle(cob_id, data, now))
+                self._send(node.handle(cob_id, data, now), node)
 
     def run(self, stop: threading.Event | None = None) -> None:
         """Boot, then serve until ``stop`` is set; then send the final EMCY/heartbeat."""
@@ -399,8 +532,8 @@ class EmulatorHost:
 
     def shutdown(self) -> None:
         """Send every node's final frames (EMCY 0xFF10, heartbeat STOPPED)."""
-        for node in self.nodes:
-            self._send(node.shutdown())
+        for node in self.devices:
+            self._send(node.shutdown(), node)
 
     def start_thread(self) -> "EmulatorHost":
         """Serve in a daemon thread (for ``virtual:`` buses in one process); stop with :meth:`stop`."""
@@ -420,8 +553,10 @@ class EmulatorHost:
     # ------------------------------------------------------------------ cyclic
     def _sync(self, now: float) -> None:
         self._last_sync = now
-        setup, ts, nodes = self.setup, self.transfer_system, self.nodes
+        setup, ts, nodes, driver = self.setup, self.transfer_system, self.nodes, self.driver
         single = len(nodes) == 1
+        if driver is not None and driver.node_id not in self.powered_off:
+            driver.sync(now)   # the set-point received before this SYNC, for the samples it starts
         for _ in range(self.config.samples_per_sync):
             if single:
                 xm, fm = setup.step(nodes[0].command(ts.displacement))
@@ -430,22 +565,26 @@ class EmulatorHost:
                 xm, fm = setup.step(np.array([nd.command(float(x[i])) for i, nd in enumerate(nodes)]))
         self.syncs += 1
         x, v, f, a = setup.true_x, ts.velocity, setup.true_f, ts.acceleration
+        if driver is not None:
+            self._send(driver.publish(now), driver)
         if single:
-            self._send(nodes[0].publish(xm, fm, a, (x, v, f), now))
+            self._send(nodes[0].publish(xm, fm, a, (x, v, f), now), nodes[0])
             return
         for i, node in enumerate(nodes):
             self._send(node.publish(float(xm[i]), float(fm[i]), float(a[i]),
-                                    (float(x[i]), float(v[i]), float(f[i])), now))
+                                    (float(x[i]), float(v[i]), float(f[i])), now), node)
 
     def _reroute(self) -> None:
         route = {}
-        for node in self.nodes:
+        for node in self.devices:
             route[SDO_RX_BASE + node.node_id] = node
             for k in range(2):
                 route[node.store[(0x1400 + k, 1)] & 0x7FF] = node
         self._route = route
 
-    def _send(self, frames: list[Frame]) -> None:
+    def _send(self, frames: list[Frame], node=None) -> None:
+        if node is not None and node.node_id in self.powered_off:
+            return
         if self.drop_until > -math.inf and self.clock() < self.drop_until:
             kept = [f for f in frames if not 0x180 < f[0] < 0x500]   # TPDO1..4 lost on the wire
             self.dropped_frames += len(frames) - len(kept)

@@ -127,27 +127,94 @@ def damper_setup(dt: float = 1.0 / RATE_HZ, seed=0, *, noise: bool = True, quant
 
 
 class MRDamperSite(LocalSite):
-    """The experimental site of the MR damper tests, in process: actuator controller + setup.
+    """The experimental site of the MR damper tests: actuator controller + setup, in this process.
 
     A :class:`~rths.sites.local.LocalSite` (which hands each step's auxiliary command, the damper's
     current set-point, to the setup just before the step runs) that starts with the damper's
-    current at zero and tells the coil current.
+    current at zero and tells the coil current.  The setup is the emulated lab
+    (:func:`damper_setup`) or a :class:`~rths.sites.can_setup.CanSetup` with the damper's current
+    driver on its bus (:func:`open_damper_can_setup`); a CAN link that goes silent or breaks its
+    protocol during the run voids it, with the error (naming the node) as the reason.
     """
 
-    def __init__(self, controller, setup: EmulatedSetup) -> None:
-        if not callable(getattr(getattr(setup, "transfer_system", None), "set_current_command", None)):
-            raise ValueError("setup's transfer system has no damper current (set_current_command)")
+    def __init__(self, controller, setup) -> None:
+        ts = getattr(setup, "transfer_system", None)
+        self._emulated = callable(getattr(ts, "set_current_command", None))
+        if not self._emulated and getattr(setup, "driver", None) is None:
+            raise ValueError("setup has no damper current: an emulated setup whose transfer system has "
+                             "set_current_command, or a CAN setup with a current driver node")
+        self._lost: str | None = None
+        self._last = (0.0, 0.0)
         super().__init__(controller, setup)
 
     def reset(self, period: float = 0.0) -> None:
-        """Controller and setup at rest, the damper's current set-point at 0."""
-        self.setup.transfer_system.set_current_command(0.0)
+        """Controller and setup at rest, the damper's current set-point at 0 (a CAN setup halts
+        the driver, its fail-safe, while it resets)."""
+        if self._emulated:
+            self.setup.transfer_system.set_current_command(0.0)
+        self._lost, self._last = None, (0.0, 0.0)
         super().reset(period)
+
+    def get_daq(self, k: int, deadline: float = math.inf):
+        from rths.errors import LinkSilentError, ProtocolError
+
+        if self._lost is not None:
+            return self._last
+        try:
+            self._last = super().get_daq(k, deadline)
+        except (LinkSilentError, ProtocolError, TimeoutError) as exc:
+            self._lost = f"void at step {k}: {exc}"
+        return self._last
+
+    @property
+    def void(self) -> bool:
+        return self._lost is not None or super().void
+
+    @property
+    def void_reason(self) -> str | None:
+        return self._lost or super().void_reason
 
     @property
     def current(self) -> float:
-        """The damper's coil current (A) at the end of the last step (known in emulation)."""
-        return self.setup.transfer_system.current
+        """The damper's coil current (A) at the end of the last step: the emulator's, or the
+        actual current the driver node reported over CAN."""
+        if self._emulated:
+            return self.setup.transfer_system.current
+        return self.setup.current
+
+
+def damper_host_config(rate_hz: float = RATE_HZ, seed=0, *, noise: bool = True, quantize: bool = True,
+                       driver: CurrentDriver = LARGE_SCALE_DRIVER, limits: Limits = DAMPER_LIMITS,
+                       node_id: int = 1, driver_node: int = 2, substeps: int = 8):
+    """The emulator host configuration of :func:`damper_setup`: the same lab behind CAN.
+
+    ``plant = "mr_damper"`` (:class:`~rths.sites.emulator_host.HostConfig`): one actuator node
+    whose limits (0x2030) are ``limits`` and one current-driver node ``driver_node``; the host
+    builds the measurement chain with :func:`damper_setup` from the same seed, so the CAN run and
+    the in-process run see the same noise.
+    """
+    from rths.sites.emulator_host import HostConfig
+
+    return HostConfig.model_validate({
+        "plant": "mr_damper", "sample_rate": float(rate_hz), "substeps": substeps, "seed": seed,
+        "noise": bool(noise), "quantize": bool(quantize),
+        "nodes": [{"node_id": node_id, "stroke": limits.stroke, "velocity": limits.velocity, "force": limits.force,
+                   "noise_displacement": NOISE_RMS_X, "noise_force": NOISE_RMS_F}],
+        "damper": {"node_id": driver_node, "time_constant": driver.time_constant,
+                   "rated_current": driver.rated_current, "setpoint_range": driver.setpoint_range}})
+
+
+def open_damper_can_setup(url: str, config=None, **kwargs):
+    """A :class:`~rths.sites.can_setup.CanSetup` of the MR damper lab on the bus ``url``.
+
+    ``config`` is a host configuration (default :func:`damper_host_config`); the emulator host is
+    started as :func:`rths.sites.can_setup.open_can_setup` does (a thread for ``virtual:``, an
+    ``rths emulator`` process otherwise); ``kwargs`` go to it.
+    """
+    from rths.sites.can_setup import open_can_setup
+
+    cfg = damper_host_config() if config is None else config
+    return open_can_setup(url, config=cfg, **kwargs)
 
 
 class IdealDamperSite:
