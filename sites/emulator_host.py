@@ -621,13 +621,15 @@ def serve_emulator(url: str, config=None, *, spin: float = DEFAULT_SPIN, stop: t
         # pauses for tens of milliseconds; frozen, a collection only scans what serving allocates
         gc.collect()
         gc.freeze()
-        ids = [n.node_id for n in config.nodes]
+        ids = config.device_ids()
         if threading.current_thread() is threading.main_thread():   # rths run --inject can:drop
             from rths.sites.faults import DROP_S
 
             def drop(*_):
                 host.drop_until = host.clock() + DROP_S
             signal.signal(signal.SIGUSR1, drop)
+            if host.driver is not None:   # fault injection: the current driver loses power
+                signal.signal(signal.SIGUSR2, lambda *_: host.power_off(host.driver.node_id))
         print(f"rths emulator: nodes {ids} on {url}; stop with Ctrl-C", file=sys.stderr, flush=True)
         host.run(stop)
     print("rths emulator: stopped", file=sys.stderr, flush=True)

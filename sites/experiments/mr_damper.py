@@ -1043,7 +1043,8 @@ DEFINITION_FIELDS = {
     "record": {"name", "scale", "units"},
     "controller": {"name", "options", "model"},
     "identification": {"duration_s", "current_A", "seed"},
-    "experimental": {"setup", "seed", "noise", "specimen", "driver", "stroke_m", "velocity_mps", "force_N"},
+    "experimental": {"setup", "seed", "noise", "specimen", "driver", "stroke_m", "velocity_mps", "force_N",
+                     "bus", "emulator", "node_id"},
     "semiactive": {"law", "command_shaping", "q_drift"},
 }
 
@@ -1075,9 +1076,12 @@ def run_definition(definition, base_dir: str | Path | None = None) -> dict:
     - ``[record] name (elcentro, or a .csv/.AT2 path relative to the file), scale, units``
     - ``[controller] name, options, model`` (model-based ones from an identified model)
     - ``[identification] duration_s, current_A, seed`` (the damper current it runs at)
-    - ``[experimental] setup = "emulated", seed, noise, specimen = {kind = "mr_damper", params =
-      "large-scale"}, driver = {time_constant, rated_current, setpoint_range}, stroke_m,
-      velocity_mps, force_N``
+    - ``[experimental] setup = "emulated" | "can", seed, noise, specimen = {kind = "mr_damper",
+      params = "large-scale"}, driver = {time_constant, rated_current, setpoint_range, node_id},
+      stroke_m, velocity_mps, force_N``; with ``setup = "can"`` also ``bus`` (default ``"udp:"``,
+      a private group per run), ``emulator`` (default true: start ``rths emulator`` with
+      :func:`damper_host_config`; false: the nodes are on the bus already) and ``node_id`` (the
+      actuator's, default 1; the driver's is ``driver.node_id``, default 2)
     - ``[semiactive] law (passive-off, passive-on, clipped-optimal), command_shaping, q_drift``
 
     Returns
@@ -1103,14 +1107,16 @@ def run_definition(definition, base_dir: str | Path | None = None) -> dict:
         raise UserError("[test] mode: the MR damper test runs in process in lockstep here; give mode = \"lockstep\"")
     if structure.get("kind", "mr-damper-building") != "mr-damper-building":
         raise UserError(f"[structure] kind {structure.get('kind')!r}: give kind = \"mr-damper-building\"")
-    if exp.get("setup", "emulated") != "emulated":
-        raise UserError("[experimental] setup: the MR damper's CAN nodes are not wired to rths run yet; "
-                        "give setup = \"emulated\"")
+    kind = exp.get("setup", "emulated")
+    if kind not in ("emulated", "can"):
+        raise UserError(f'[experimental] setup {kind!r}: give setup = "emulated" (in process) or "can" '
+                        "(the actuator and current-driver nodes behind a CAN bus)")
     specimen = exp.get("specimen", {"kind": "mr_damper"})
     if specimen.get("kind") != "mr_damper" or specimen.get("params", "large-scale") != "large-scale":
         raise UserError('[experimental] specimen: give {kind = "mr_damper", params = "large-scale"}')
     rate = float(test.get("rate_hz", RATE_HZ))
-    drv = exp.get("driver", {})
+    drv = dict(exp.get("driver", {}))
+    driver_node = int(drv.pop("node_id", 2))
     try:
         driver = CurrentDriver(**{k: float(v) for k, v in drv.items()}) if drv else LARGE_SCALE_DRIVER
     except TypeError:
@@ -1148,10 +1154,44 @@ def run_definition(definition, base_dir: str | Path | None = None) -> dict:
     limits = Limits(stroke=float(exp.get("stroke_m", DAMPER_LIMITS.stroke)),
                     velocity=float(exp.get("velocity_mps", DAMPER_LIMITS.velocity)),
                     force=float(exp.get("force_N", DAMPER_LIMITS.force)))
-    setup = damper_setup(1.0 / rate, int(exp.get("seed", 0)), noise=bool(exp.get("noise", True)),
-                         driver=driver, limits=limits)
-    res = run_building(gm, strategy, rate_hz=rate, controller=ctrl, setup=setup, driver=driver, lqg=lqg,
-                       structure=building(float(structure.get("damping", 0.02))),
-                       integrator=str(structure.get("integrator", "rk4")))
-    return {"test": test.get("name", ""), "strategy": strategy, "record": rec.get("name", "elcentro"),
-            "metrics": res.metrics}
+    seed, noise = int(exp.get("seed", 0)), bool(exp.get("noise", True))
+    if kind == "can":
+        setup = _can_setup(exp, rate, seed, noise, driver, limits, driver_node)
+    else:
+        setup = damper_setup(1.0 / rate, seed, noise=noise, driver=driver, limits=limits)
+    try:
+        res = run_building(gm, strategy, rate_hz=rate, controller=ctrl, setup=setup, driver=driver, lqg=lqg,
+                           structure=building(float(structure.get("damping", 0.02))),
+                           integrator=str(structure.get("integrator", "rk4")))
+    finally:
+        if kind == "can":
+            setup.close()
+    out = {"test": test.get("name", ""), "strategy": strategy, "record": rec.get("name", "elcentro"),
+           "setup": kind, "metrics": res.metrics}
+    if kind == "can":
+        out["bus"] = setup.master.bus.channel_info
+    return out
+
+
+def _can_setup(exp: dict, rate: float, seed: int, noise: bool, driver: CurrentDriver, limits: Limits,
+               driver_node: int):
+    """The CAN setup of ``[experimental] setup = "can"``: actuator and driver nodes on ``bus``."""
+    import random
+
+    from rths.bus.can import parse_bus_url
+    from rths.errors import UserError
+
+    bus = str(exp.get("bus", "udp:"))
+    try:
+        parse_bus_url(bus)
+    except ValueError as exc:
+        raise UserError(f"[experimental] bus: {exc}") from None
+    if bus == "udp:":   # the default group is shared by every run on the host: this run gets its own
+        bus = f"udp:ff11::{random.randrange(0x100, 0xFFFF):x}@{random.randrange(40000, 60000)}"
+    try:
+        cfg = damper_host_config(rate, seed, noise=noise, driver=driver, limits=limits,
+                                 node_id=int(exp.get("node_id", 1)), driver_node=driver_node)
+    except ValueError as exc:
+        raise UserError(f"[experimental]: {exc}") from None
+    spawn = bool(exp.get("emulator", True))
+    return open_damper_can_setup(bus, cfg, spawn_emulator=spawn, replica=True)
