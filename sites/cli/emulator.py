@@ -17,7 +17,9 @@ def register(subparsers) -> None:
         description=(
             "Run a host of emulated CiA 408 servo-hydraulic actuator nodes on a CAN bus until "
             "SIGINT/SIGTERM (then a final EMCY and heartbeat).  Without --config: one node, id 1, "
-            "the benchmark plant in axis-position mode."
+            "the benchmark plant in axis-position mode.  plant = \"mr_damper\" hosts an MR damper behind "
+            "the actuator node with its current driver as a node of its own (examples/emulator_mr_damper.toml; "
+            "SIGUSR2 powers that driver off, a fault injection)."
         ),
     )
     p.add_argument("--bus", default="udp:",

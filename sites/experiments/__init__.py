@@ -2,9 +2,10 @@
 multi-actuator control, shake-table acceleration tracking (one module each).
 
 ``rths run FILE.toml`` recognises a definition of one of them (:func:`experiment_kind`) and runs it
-with :func:`run_experiment`: in one process, in lockstep, with the emulated lab (their devices
-beyond the actuators, a damper's current driver and a table's accelerometer, are not served by
-the distributed sites yet).  Each has its benchmark command too (``rths benchmark mr-damper |
+with :func:`run_experiment`: in one process, in lockstep, with the emulated lab in process, or
+for the MR damper also behind CAN (``[experimental] setup = "can"``: the actuator's node and the
+damper's current-driver node in an ``rths emulator`` process).  The distributed sites do not
+serve these devices beyond the actuators yet.  Each has its benchmark command too (``rths benchmark mr-damper |
 shake-table | multi-actuator``).
 """
 

@@ -37,7 +37,7 @@ def _in_process(actuators, specimen=None, substeps=8):
 
 
 @pytest.mark.parametrize("data, words", [
-    ({"plant": "hydraulic"}, ["plant", "'benchmark' or 'physical'"]),
+    ({"plant": "hydraulic"}, ["plant", "'benchmark', 'physical' or 'mr_damper'"]),
     ({"plant": "physical", "nodes": [{"physical": {"pressure": 1e7}}]}, ["physical", "supply_pressure"]),
     ({"plant": "physical", "nodes": [{"physical": {"supply_pressure": -1.0}}]}, ["physical", "positive"]),
     ({"nodes": [{"physical": {"supply_pressure": 1e7}}]}, ["nodes.0.physical", 'plant = "physical"']),
