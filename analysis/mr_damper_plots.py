@@ -16,7 +16,7 @@ import numpy as np
 from rths.analysis.plots import _figure, save_figure
 
 __all__ = ["plot_building_histories", "plot_damper_loops", "plot_peak_responses", "plot_force_tracking",
-           "plot_csi", "plot_all", "STRATEGY_LABELS"]
+           "plot_csi", "plot_weight_sweep", "plot_all", "STRATEGY_LABELS"]
 
 STRATEGY_LABELS = {
     "uncontrolled": "uncontrolled",
@@ -172,6 +172,35 @@ def plot_csi(csi: dict, path) -> Path:
     return save_figure(fig, path)
 
 
+def plot_weight_sweep(sweep: dict, path) -> Path:
+    """Clipped-optimal with and without command shaping over the LQR drift weight: the normalised
+    peak drift (max over storeys of peak / uncontrolled) per record, and the law's switching rate.
+
+    Parameters
+    ----------
+    sweep : dict
+        :func:`rths.sites.experiments.mr_damper.weight_sweep`'s result.
+    """
+    fig, ax = _figure(2, size=(8.0, 7.0))
+    styles = ("-", "--", ":", "-.")
+    for (name, entry), ls in zip(sweep["records"].items(), styles):
+        for law, rows in entry.items():
+            q = [r["q_drift"] for r in rows]
+            kw = dict(color=_COLOURS[law], ls=ls, marker="o", ms=3, label=f"{name}: {STRATEGY_LABELS[law]}")
+            ax[0, 0].plot(q, [r["normalised_peak_drift"] for r in rows], **kw)
+            ax[1, 0].plot(q, [r["law_switches_per_s"] for r in rows], **kw)
+    for law, best in sweep["best"].items():
+        ax[0, 0].axvline(best["q_drift"], color=_COLOURS[law], lw=0.6, alpha=0.6)
+    ax[0, 0].set_ylabel("normalised peak drift")
+    ax[1, 0].set_ylabel("law switches per second")
+    ax[1, 0].set_xlabel("LQR drift weight q_drift")
+    for a in ax[:, 0]:
+        a.set_xscale("log")
+        a.grid(True, alpha=0.3)
+    ax[0, 0].legend(fontsize=7)
+    return save_figure(fig, path)
+
+
 def plot_all(result: dict, histories: dict, prefix) -> list[Path]:
     """Every figure of a benchmark run: ``PREFIX_peaks.png``, ``PREFIX_<record>_histories.png``,
     ``PREFIX_<record>_loops.png``, ``PREFIX_force_tracking.png``, ``PREFIX_csi.png``."""
@@ -186,4 +215,6 @@ def plot_all(result: dict, histories: dict, prefix) -> list[Path]:
         paths.append(plot_force_tracking(tracking, f"{prefix}_force_tracking.png"))
     if "csi" in histories:
         paths.append(plot_csi(histories["csi"], f"{prefix}_csi.png"))
+    if "weight_sweep" in result:
+        paths.append(plot_weight_sweep(result["weight_sweep"], f"{prefix}_weight_sweep.png"))
     return paths

@@ -9,12 +9,16 @@ Measures, in one run:
   * the goals: semi-active below passive-off at every storey; command shaping below plain
     clipped-optimal (per storey, and on the benchmark's normalised peak drift);
   * the spread of the shaping comparison over sensor-noise seeds (``--seeds``);
+  * the shaping comparison over the LQR drift weight (``--weights``): each law at its best weight
+    (chosen on both records together) and at every common weight, with what decides it (the
+    law's switching rate and dwell times against the driver's shaped transitions, the tracking
+    of the desired force, the time at full current before the peaks);
   * force tracking (clipped, inverse model, inverse model + command shaping);
   * CSI: the actuator's delay at 0, 0.5, 1, 2.5 A and the tracking of model-based-fffb;
   * speed: simulated seconds per wall second of the RTHS runs.
 Prints the table, writes ``bench/results/mr_damper.json`` and ``bench/results/mr_damper_*.png``.
 
-    nice -n 10 python bench/mr_damper.py [--record-dir DIR] [--seeds 3] [--scale 0.4]
+    nice -n 10 python bench/mr_damper.py [--record-dir DIR] [--seeds 3] [--scale 0.4] [--weights 0.1,1,10]
     nice -n 10 python bench/mr_damper.py --driver-sweep 0.025,0.05,0.1
 
 The records are read from ``--record-dir`` (default ``/work/shared/data/vrths-benchmark``, the
@@ -99,6 +103,8 @@ def main(argv=None) -> int:
     ap.add_argument("--records", default="elcentro,kobe")
     ap.add_argument("--scale", type=float, default=0.4)
     ap.add_argument("--seeds", type=int, default=3, help="noise seeds for the shaping comparison (>= 1)")
+    ap.add_argument("--weights", default="0.1,0.3,1,3,10,30",
+                    help="LQR drift weights of the shaping comparison (comma-separated; empty: skip)")
     ap.add_argument("--out", default=str(HERE / "results" / "mr_damper.json"))
     ap.add_argument("--driver-sweep", metavar="TAUS",
                     help="only compare clipped-optimal with and without shaping for these driver time "
@@ -142,12 +148,30 @@ def main(argv=None) -> int:
                 row["shaped_below_clipped_every_storey"] = bool(np.all(a < b))
                 row["shaped_below_clipped_normalised_peak_drift"] = bool(np.max(a / unc) < np.max(b / unc))
         result["seed_spread"] = spread
+    weights = [float(q) for q in args.weights.split(",") if q.strip()]
+    if weights:
+        ctrl = mr.design_actuator_controller("model-based-fffb", 1.0 / mr.RATE_HZ)
+        gms = {name: mr.load_record_by_name(name, args.record_dir).scaled(args.scale) for name in records}
+        unc = {name: result["records"][name]["uncontrolled"]["peak_drift_m"] for name in records}
+        done = {(name, law, 1.0): result["records"][name][law] for name in records for law in mr.SHAPING_PAIR}
+        sweep = mr.weight_sweep(gms, weights, controller=ctrl, uncontrolled=unc, done=done, progress=progress)
+        result["weight_sweep"] = sweep
+        result["goals"].update(sweep["goals"])
     result["machine"] = {"python": platform.python_version(), "processor": platform.processor(),
                          "note": "2-core machine shared with other engineers: wall times are noisy"}
     print(mr.format_table(result))
     print("normalised peak drift (max over storeys of peak / uncontrolled): "
           + "; ".join(f"{n}: " + ", ".join(f"{s} {v:.3f}" for s, v in d.items() if v is not None)
                       for n, d in normalised.items()))
+    if "weight_sweep" in result:
+        sw = result["weight_sweep"]
+        for name, entry in sw["records"].items():
+            print(f"{name} normalised peak drift by q_drift: " + "; ".join(
+                f"{a['q_drift']:g}: {a['normalised_peak_drift']:.3f} / {b['normalised_peak_drift']:.3f}"
+                for a, b in zip(entry["clipped_optimal"], entry["clipped_optimal_shaped"])) + " (clipped / shaped)")
+        print("best weights (both records together): " + ", ".join(
+            f"{law} q_drift {b['q_drift']:g} (worst record {b['worst_normalised_peak_drift']:.3f})"
+            for law, b in sw["best"].items()))
     print(f"RTHS {result['speed']['rths_x_real_time']:.2f}x real time "
           f"(ideal-actuator reference {result['speed']['ideal_actuator_x_real_time']:.2f}x)")
     out = Path(args.out)

@@ -82,6 +82,7 @@ __all__ = [
     "run_mr_damper_benchmark", "load_record_by_name", "add_benchmark_parser", "run_definition",
     "DAMPER_LIMITS", "run_numerical_reference", "force_tracking_trajectory", "FORCE_LAWS", "CSI_CURRENTS",
     "identify_damper_actuator_test", "normalised_peak_drift", "benchmark_command", "format_table",
+    "damper_host_config", "open_damper_can_setup", "shaping_diagnostics", "weight_sweep",
 ]
 
 #: Loop rate of the MR damper experiments (Hz).
@@ -437,12 +438,68 @@ def _metrics(res: SemiActiveResult) -> dict:
             out["current_lag_nrms_percent"] = nrms(res.current - res.current_target, res.current_target)
             out["law_switches_per_s"] = float(np.count_nonzero(np.diff(res.current_target))
                                               / (res.current_target.size * res.dt))
+            out["shaping"] = shaping_diagnostics(res)
         out["peak_actuator_velocity_mps"] = float(np.max(np.abs(np.gradient(res.x_true, res.dt))))
     else:
         out.update(J2=None, J2_true=None)
     if res.void:
         out["void_reason"] = res.void_reason
     out["wall_s"] = res.wall_s
+    return out
+
+
+def _dwells(target: np.ndarray) -> list[tuple[int, int, float]]:
+    """Runs of a constant target: ``(start, end, value)``, ``end`` exclusive."""
+    edges = np.concatenate([[0], np.flatnonzero(np.diff(target)) + 1, [target.size]])
+    return [(int(a), int(b), float(target[a])) for a, b in zip(edges[:-1], edges[1:])]
+
+
+def shaping_diagnostics(res: SemiActiveResult, driver: CurrentDriver = LARGE_SCALE_DRIVER,
+                        window_s: float = 0.5) -> dict:
+    """What decides whether a faster current can help a switching law: its dwell times against
+    the driver's transitions, and how often the damper is at its capacity.
+
+    The driver's fastest full transitions with command shaping (over-driving at the set-point
+    range ``r`` from 0 to the rating ``I``: ``tau ln(r / (r - I))``; back-driving from ``I`` to 0:
+    ``tau ln((I + r) / r)``; Jiang & Christenson 2012) are compared with the law's target dwells
+    (how long it holds 0 or ``I``): a dwell shorter than the transition is over before even the
+    shaped current gets there.  In the ``window_s`` before each storey's peak drift: the fraction
+    of time the coil current is at its rating, and the largest desired force over the largest
+    damper force there (above 1: the law asks for more than the damper gives, and its response
+    time no longer matters).
+
+    Returns
+    -------
+    dict
+        ``rise_ms``, ``fall_ms`` (shaped transitions), ``target_on_fraction``,
+        ``target_dwell_ms_median``, ``on_time_in_dwells_longer_than_rise``,
+        ``off_time_in_dwells_longer_than_fall``, ``current_at_rating_fraction``, and per storey
+        ``peak_window`` ``{"t_s", "current_at_rating_fraction", "mean_current_A",
+        "desired_over_damper_force"}``.
+    """
+    tau, rated, rng = driver.time_constant, driver.rated_current, driver.setpoint_range
+    rise, fall = tau * math.log(rng / (rng - rated)) if rng > rated else math.inf, tau * math.log((rated + rng) / rng)
+    dt, target, current = res.dt, res.current_target, np.abs(res.current)
+    runs = _dwells(target)
+    on = sum(b - a for a, b, v in runs if v != 0)
+    off = target.size - on
+    at_rating = current >= 0.98 * rated
+    out = {"rise_ms": 1e3 * rise, "fall_ms": 1e3 * fall, "target_on_fraction": on / target.size,
+           "target_dwell_ms_median": 1e3 * dt * float(np.median([b - a for a, b, _ in runs])),
+           "on_time_in_dwells_longer_than_rise": sum(b - a for a, b, v in runs if v != 0 and (b - a) * dt >= rise)
+           / max(on, 1),
+           "off_time_in_dwells_longer_than_fall": sum(b - a for a, b, v in runs if v == 0 and (b - a) * dt >= fall)
+           / max(off, 1),
+           "current_at_rating_fraction": float(np.mean(at_rating)), "peak_window": []}
+    n = int(round(window_s / dt))
+    for j in range(res.drift.shape[1]):
+        kp = int(np.argmax(np.abs(res.drift[:, j])))
+        w = slice(max(0, kp - n), kp + 1)
+        force = float(np.max(np.abs(res.f_true[w])))
+        out["peak_window"].append({
+            "t_s": kp * dt, "current_at_rating_fraction": float(np.mean(at_rating[w])),
+            "mean_current_A": float(np.mean(current[w])),
+            "desired_over_damper_force": float(np.max(np.abs(res.desired_force[w]))) / force if force > 0 else None})
     return out
 
 
@@ -837,6 +894,94 @@ def _goals(records: dict) -> dict:
     return out
 
 
+#: The two laws the command-shaping comparison is about.
+SHAPING_PAIR = ("clipped_optimal", "clipped_optimal_shaped")
+
+
+def weight_sweep(records: dict, q_values=(0.1, 0.3, 1.0, 3.0, 10.0, 30.0), *, rate_hz: float = RATE_HZ,
+                 seed: int = 0, controller=None, uncontrolled: dict | None = None, done: dict | None = None,
+                 progress: Callable | None = None) -> dict:
+    """Clipped-optimal with and without command shaping over the LQR drift weight ``q_drift``.
+
+    Dyke et al. (1996) tune the weights of the H2/LQG design per device: a damper whose current
+    follows faster may be best served by another weight.  So each law is run at every weight on
+    every record, and each law's design is chosen on all the records together: the weight with
+    the smallest worst-record normalised peak drift (:func:`normalised_peak_drift`).  The
+    comparison is reported both at each law's own best weight and at every common weight.
+
+    Parameters
+    ----------
+    records : dict
+        ``{name: GroundMotion}``, already scaled.
+    q_values : sequence of float
+        The weights.
+    uncontrolled : dict, optional
+        ``{name: peak drifts}`` of the uncontrolled building (computed when absent).
+    done : dict, optional
+        ``{(name, law, q): metrics}`` of runs made already (the benchmark's own, at its weight).
+
+    Returns
+    -------
+    dict
+        ``{"q_drift", "records": {name: {law: [metrics per weight]}}, "best": {law: {"q_drift",
+        "worst_normalised_peak_drift"}}, "goals": {...}}``; each entry has ``peak_drift_m``,
+        ``normalised_drift`` (per storey), ``normalised_peak_drift``,
+        ``desired_force_nrms_percent``, ``law_switches_per_s``, ``current_lag_nrms_percent``
+        and ``shaping`` (:func:`shaping_diagnostics`).
+    """
+    qs = [float(q) for q in q_values]
+    if not qs or not all(q > 0 for q in qs):
+        raise ValueError(f"q_values must be positive weights, got {list(q_values)}")
+    ctrl = controller if controller is not None else design_actuator_controller("model-based-fffb", 1.0 / rate_hz)
+    done = done or {}
+    out: dict = {"q_drift": qs, "selection": "each law at the weight with the smallest worst-record "
+                                             "normalised peak drift (the design chosen on all records together)",
+                 "records": {}}
+    for name, gm in records.items():
+        unc = np.array((uncontrolled or {}).get(name) or run_uncontrolled(gm, rate_hz=rate_hz).metrics["peak_drift_m"])
+        entry = out["records"][name] = {law: [] for law in SHAPING_PAIR}
+        for q in qs:
+            for law in SHAPING_PAIR:
+                m = done.get((name, law, q))
+                if m is None:
+                    res = run_building(gm, law, rate_hz=rate_hz, controller=ctrl, seed=seed, lqg={"q_drift": q})
+                    m = dict(res.metrics)
+                    if not res.void:
+                        m["desired_force_nrms_percent"] = nrms(res.fm - res.desired_force, res.desired_force)
+                drift = np.array(m["peak_drift_m"])
+                entry[law].append({"q_drift": q, "void": m["void"], "peak_drift_m": drift.tolist(),
+                                   "normalised_drift": (drift / unc).tolist(),
+                                   "normalised_peak_drift": float(np.max(drift / unc)),
+                                   **{k: m.get(k) for k in ("desired_force_nrms_percent", "law_switches_per_s",
+                                                            "current_lag_nrms_percent", "shaping")}})
+                if progress is not None:
+                    progress(name, f"{law} q_drift {q:g}", m)
+    out["best"] = {}
+    for law in SHAPING_PAIR:
+        worst = [max(out["records"][n][law][j]["normalised_peak_drift"] for n in records) for j in range(len(qs))]
+        j = int(np.argmin(worst))
+        out["best"][law] = {"q_drift": qs[j], "worst_normalised_peak_drift": worst[j], "index": j}
+    out["goals"] = _sweep_goals(out, list(records))
+    return out
+
+
+def _sweep_goals(sweep: dict, names: list[str]) -> dict:
+    """Shaped below clipped, each law at its best weight and at every common weight, per record."""
+    jc, js = sweep["best"]["clipped_optimal"]["index"], sweep["best"]["clipped_optimal_shaped"]["index"]
+    goals = {"shaped_below_clipped_at_best_weights_normalised_peak_drift": {},
+             "shaped_below_clipped_at_best_weights_every_storey": {},
+             "shaped_below_clipped_same_weight_normalised_peak_drift": {}}
+    for n in names:
+        c, sh = sweep["records"][n]["clipped_optimal"], sweep["records"][n]["clipped_optimal_shaped"]
+        goals["shaped_below_clipped_at_best_weights_normalised_peak_drift"][n] = bool(
+            sh[js]["normalised_peak_drift"] < c[jc]["normalised_peak_drift"])
+        goals["shaped_below_clipped_at_best_weights_every_storey"][n] = bool(
+            np.all(np.array(sh[js]["peak_drift_m"]) < np.array(c[jc]["peak_drift_m"])))
+        goals["shaped_below_clipped_same_weight_normalised_peak_drift"][n] = {
+            f"{a['q_drift']:g}": bool(b["normalised_peak_drift"] < a["normalised_peak_drift"]) for a, b in zip(c, sh)}
+    return goals
+
+
 def run_mr_damper_benchmark(records=("elcentro", "kobe"), *, scale: float = 0.4, record_dir=None,
                             rate_hz: float = RATE_HZ, seed: int = 0, controller: str = "model-based-fffb",
                             strategies=STRATEGIES, lqg: dict | None = None, reference: bool = True,
@@ -937,8 +1082,13 @@ def format_table(result: dict) -> str:
             lines.append(f"{'':<10}{strategy:<24}{''.join(d)}{''.join(a)}{j2}{f}"
                          + ("  VOID" if m.get("void") else ""))
     goals = result.get("goals", {})
+    def yes(v) -> str:
+        if isinstance(v, dict):   # per weight
+            return "(" + ", ".join(f"q {q} {yes(b)}" for q, b in v.items()) + ")"
+        return "yes" if v else "NO"
+
     for key, per in goals.items():
-        lines.append(f"{key}: " + ", ".join(f"{k} {'yes' if v else 'NO'}" for k, v in per.items()))
+        lines.append(f"{key}: " + ", ".join(f"{k} {yes(v)}" for k, v in per.items()))
     if "force_tracking" in result:
         lines.append("force tracking: " + ", ".join(
             f"{law} {m['force_nrms_percent']:.1f} % NRMS" for law, m in result["force_tracking"].items()))

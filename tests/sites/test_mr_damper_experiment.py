@@ -184,3 +184,44 @@ def test_benchmark_command_writes_the_json_layout(tmp_path, capsys):
         assert ("J2" in m) and (m["J2"] is None) == (strategy == "uncontrolled")
     assert "semiactive_below_passive_off_every_storey" in data["goals"]
     assert "passive_off" in capsys.readouterr().out
+
+
+def test_shaping_diagnostics_of_a_square_wave_target():
+    # a target holding 2.5 A and 0 A for 50 ms each, the current following it exactly
+    dwell = int(round(0.05 / DT))
+    n = 40 * dwell                                         # whole dwells only
+    target = np.where((np.arange(n) // dwell) % 2 == 0, 2.5, 0.0)
+    drift = np.zeros((n, 3))
+    drift[1000, :] = 1.0                                   # every storey peaks at step 1000
+    x = np.cumsum(drift, axis=1)
+    res = mr.SemiActiveResult("clipped_optimal", DT, x, np.zeros((n, 3)), current=target.copy(),
+                              current_target=target, f_true=np.full(n, 1e5), desired_force=np.full(n, 2e5))
+    d = mr.shaping_diagnostics(res)
+    # over-driving at 5 A reaches 2.5 A after tau ln 2, back-driving at -5 A reaches 0 after tau ln 1.5
+    assert d["rise_ms"] == pytest.approx(25.0 * np.log(2.0)) and d["fall_ms"] == pytest.approx(25.0 * np.log(1.5))
+    assert d["target_dwell_ms_median"] == pytest.approx(1e3 * dwell * DT)
+    assert d["target_on_fraction"] == pytest.approx(np.mean(target > 0))
+    assert d["on_time_in_dwells_longer_than_rise"] == 1.0 and d["off_time_in_dwells_longer_than_fall"] == 1.0
+    assert d["current_at_rating_fraction"] == pytest.approx(np.mean(target > 0))
+    w = d["peak_window"][0]
+    assert w["t_s"] == pytest.approx(1000 * DT) and w["desired_over_damper_force"] == pytest.approx(2.0)
+    k = slice(1000 - int(round(0.5 / DT)), 1001)
+    assert w["current_at_rating_fraction"] == pytest.approx(np.mean(target[k] > 0))
+
+
+def test_weight_sweep_chooses_each_law_on_both_records_together():
+    ctrl = mr.design_actuator_controller("none", DT)
+    records = {"a": _short_elcentro(3.0).scaled(0.4), "b": _short_elcentro(2.0).scaled(0.6)}
+    sweep = mr.weight_sweep(records, (0.3, 3.0), controller=ctrl)
+    for law in mr.SHAPING_PAIR:
+        worst = [max(sweep["records"][n][law][j]["normalised_peak_drift"] for n in records) for j in range(2)]
+        assert sweep["best"][law]["q_drift"] == (0.3, 3.0)[int(np.argmin(worst))]
+        assert sweep["best"][law]["worst_normalised_peak_drift"] == min(worst)
+        for n in records:
+            row = sweep["records"][n][law][0]
+            assert row["normalised_peak_drift"] == pytest.approx(max(row["normalised_drift"]))
+            assert row["shaping"]["rise_ms"] > 0 and row["law_switches_per_s"] > 0
+    goals = sweep["goals"]
+    assert set(goals["shaped_below_clipped_same_weight_normalised_peak_drift"]["a"]) == {"0.3", "3"}
+    with pytest.raises(ValueError, match="q_values"):
+        mr.weight_sweep(records, (0.0,), controller=ctrl)
