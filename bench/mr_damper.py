@@ -73,14 +73,18 @@ def driver_sweep(records, record_dir, scale: float, taus, out: Path) -> int:
         rows = []
         for tau in taus:
             driver = CurrentDriver(tau, LARGE_SCALE_DRIVER.rated_current, LARGE_SCALE_DRIVER.setpoint_range)
-            row = {"time_constant_s": tau, "ideal_actuator": {}}
+            row = {"time_constant_s": tau, "ideal_actuator": {}, "void": {}}
             for strategy in ("clipped_optimal", "clipped_optimal_shaped"):
-                row[strategy] = mr.run_building(gm, strategy, controller=ctrl, driver=driver).metrics["peak_drift_m"]
+                res = mr.run_building(gm, strategy, controller=ctrl, driver=driver)
+                row[strategy] = res.metrics["peak_drift_m"]
+                # a void run's peaks are those before it stopped: flagged, never compared
+                row["void"][strategy] = res.void_reason if res.void else None
                 row["ideal_actuator"][strategy] = mr.run_numerical_reference(
                     gm, strategy, driver=driver).metrics["peak_drift_m"]
             a, b = np.array(row["clipped_optimal_shaped"]), np.array(row["clipped_optimal"])
             ia, ib = (np.array(row["ideal_actuator"][s]) for s in ("clipped_optimal_shaped", "clipped_optimal"))
-            row["shaped_below_clipped_every_storey"] = bool(np.all(a < b))
+            row["shaped_below_clipped_every_storey"] = (None if any(row["void"].values())
+                                                        else bool(np.all(a < b)))
             row["normalised_peak_drift"] = {"clipped_optimal": float(np.max(b / unc)),
                                             "clipped_optimal_shaped": float(np.max(a / unc)),
                                             "ideal_clipped_optimal": float(np.max(ib / unc)),
@@ -90,7 +94,8 @@ def driver_sweep(records, record_dir, scale: float, taus, out: Path) -> int:
             print(f"{name} tau {tau * 1e3:.0f} ms: RTHS clipped {np.round(1e3 * b, 2)} mm, shaped {np.round(1e3 * a, 2)} mm "
                   f"(normalised {nd['clipped_optimal']:.3f} -> {nd['clipped_optimal_shaped']:.3f}); ideal actuator "
                   f"{np.round(1e3 * ib, 2)} -> {np.round(1e3 * ia, 2)} mm "
-                  f"({nd['ideal_clipped_optimal']:.3f} -> {nd['ideal_clipped_optimal_shaped']:.3f})", flush=True)
+                  f"({nd['ideal_clipped_optimal']:.3f} -> {nd['ideal_clipped_optimal_shaped']:.3f})"
+                  + "".join(f"; {s} VOID: {r}" for s, r in row["void"].items() if r), flush=True)
         result["records"][name] = rows
     out.write_text(json.dumps(result, indent=2) + "\n")
     print(f"wrote {out}")

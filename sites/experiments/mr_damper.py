@@ -875,9 +875,12 @@ def normalised_peak_drift(entry: dict, strategy: str) -> float | None:
 
 def _goals(records: dict) -> dict:
     """The issue's goals per record: semi-active below passive-off at every storey; command shaping
-    below plain clipped-optimal, at every storey and on :func:`normalised_peak_drift`."""
+    below plain clipped-optimal, at every storey and on :func:`normalised_peak_drift`; the latter
+    also for the ideal-actuator reference (the building and damper without the RTHS's actuator
+    tracking error), where it ran."""
     out = {"semiactive_below_passive_off_every_storey": {}, "shaped_below_clipped_every_storey": {},
-           "shaped_below_clipped_normalised_peak_drift": {}}
+           "shaped_below_clipped_normalised_peak_drift": {},
+           "shaped_below_clipped_normalised_peak_drift_ideal_actuator": {}}
     for name, entry in records.items():
         drift = {s: np.array(m["peak_drift_m"]) for s, m in entry.items() if not m.get("void")}
         if "passive_off" in drift:
@@ -891,6 +894,11 @@ def _goals(records: dict) -> dict:
             na, nb = normalised_peak_drift(entry, "clipped_optimal_shaped"), normalised_peak_drift(entry, "clipped_optimal")
             if na is not None and nb is not None:
                 out["shaped_below_clipped_normalised_peak_drift"][name] = bool(na < nb)
+            ideal = [entry[s].get("ideal_actuator") for s in SHAPING_PAIR]
+            if all(ideal) and "uncontrolled" in entry:
+                unc = np.array(entry["uncontrolled"]["peak_drift_m"])
+                ic, ish = (float(np.max(np.array(i["peak_drift_m"]) / unc)) for i in ideal)
+                out["shaped_below_clipped_normalised_peak_drift_ideal_actuator"][name] = bool(ish < ic)
     return out
 
 

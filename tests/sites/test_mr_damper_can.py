@@ -61,8 +61,11 @@ def test_auxiliary_without_a_driver_is_a_clear_error(bus_url):
             mr.MRDamperSite(mr.design_actuator_controller("none", 1 / 4096), setup)
 
 
-def test_driver_node_takes_the_setpoint_on_the_sync_and_reports_the_current(bus_url):
-    with mr.open_damper_can_setup(bus_url("virtual")) as setup:
+@pytest.mark.parametrize("transport", ["virtual", "udp", pytest.param("vcan", marks=pytest.mark.vcan)])
+def test_driver_node_takes_the_setpoint_on_the_sync_and_reports_the_current(bus_url, transport):
+    # the emulator host in a thread of this process on its own bus instance: the frames still
+    # cross the real transport (udp: multicast on ff11::, vcan: the kernel's SocketCAN)
+    with mr.open_damper_can_setup(bus_url(transport), in_process=True) as setup:
         host, drv = setup.emulator_host, setup.driver
         assert setup.master.all_ids == [1, 2] and drv.parameters() == pytest.approx((0.025, 2.5, 5.0))
         setup.auxiliary([2.0])
