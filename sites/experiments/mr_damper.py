@@ -82,6 +82,7 @@ __all__ = [
     "run_mr_damper_benchmark", "load_record_by_name", "add_benchmark_parser", "run_definition",
     "DAMPER_LIMITS", "run_numerical_reference", "force_tracking_trajectory", "FORCE_LAWS", "CSI_CURRENTS",
     "identify_damper_actuator_test", "normalised_peak_drift", "benchmark_command", "format_table",
+    "damper_host_config", "open_damper_can_setup", "shaping_diagnostics", "weight_sweep",
 ]
 
 #: Loop rate of the MR damper experiments (Hz).
@@ -127,27 +128,94 @@ def damper_setup(dt: float = 1.0 / RATE_HZ, seed=0, *, noise: bool = True, quant
 
 
 class MRDamperSite(LocalSite):
-    """The experimental site of the MR damper tests, in process: actuator controller + setup.
+    """The experimental site of the MR damper tests: actuator controller + setup, in this process.
 
     A :class:`~rths.sites.local.LocalSite` (which hands each step's auxiliary command, the damper's
     current set-point, to the setup just before the step runs) that starts with the damper's
-    current at zero and tells the coil current.
+    current at zero and tells the coil current.  The setup is the emulated lab
+    (:func:`damper_setup`) or a :class:`~rths.sites.can_setup.CanSetup` with the damper's current
+    driver on its bus (:func:`open_damper_can_setup`); a CAN link that goes silent or breaks its
+    protocol during the run voids it, with the error (naming the node) as the reason.
     """
 
-    def __init__(self, controller, setup: EmulatedSetup) -> None:
-        if not callable(getattr(getattr(setup, "transfer_system", None), "set_current_command", None)):
-            raise ValueError("setup's transfer system has no damper current (set_current_command)")
+    def __init__(self, controller, setup) -> None:
+        ts = getattr(setup, "transfer_system", None)
+        self._emulated = callable(getattr(ts, "set_current_command", None))
+        if not self._emulated and getattr(setup, "driver", None) is None:
+            raise ValueError("setup has no damper current: an emulated setup whose transfer system has "
+                             "set_current_command, or a CAN setup with a current driver node")
+        self._lost: str | None = None
+        self._last = (0.0, 0.0)
         super().__init__(controller, setup)
 
     def reset(self, period: float = 0.0) -> None:
-        """Controller and setup at rest, the damper's current set-point at 0."""
-        self.setup.transfer_system.set_current_command(0.0)
+        """Controller and setup at rest, the damper's current set-point at 0 (a CAN setup halts
+        the driver, its fail-safe, while it resets)."""
+        if self._emulated:
+            self.setup.transfer_system.set_current_command(0.0)
+        self._lost, self._last = None, (0.0, 0.0)
         super().reset(period)
+
+    def get_daq(self, k: int, deadline: float = math.inf):
+        from rths.errors import LinkSilentError, ProtocolError
+
+        if self._lost is not None:
+            return self._last
+        try:
+            self._last = super().get_daq(k, deadline)
+        except (LinkSilentError, ProtocolError, TimeoutError) as exc:
+            self._lost = f"void at step {k}: {exc}"
+        return self._last
+
+    @property
+    def void(self) -> bool:
+        return self._lost is not None or super().void
+
+    @property
+    def void_reason(self) -> str | None:
+        return self._lost or super().void_reason
 
     @property
     def current(self) -> float:
-        """The damper's coil current (A) at the end of the last step (known in emulation)."""
-        return self.setup.transfer_system.current
+        """The damper's coil current (A) at the end of the last step: the emulator's, or the
+        actual current the driver node reported over CAN."""
+        if self._emulated:
+            return self.setup.transfer_system.current
+        return self.setup.current
+
+
+def damper_host_config(rate_hz: float = RATE_HZ, seed=0, *, noise: bool = True, quantize: bool = True,
+                       driver: CurrentDriver = LARGE_SCALE_DRIVER, limits: Limits = DAMPER_LIMITS,
+                       node_id: int = 1, driver_node: int = 2, substeps: int = 8):
+    """The emulator host configuration of :func:`damper_setup`: the same lab behind CAN.
+
+    ``plant = "mr_damper"`` (:class:`~rths.sites.emulator_host.HostConfig`): one actuator node
+    whose limits (0x2030) are ``limits`` and one current-driver node ``driver_node``; the host
+    builds the measurement chain with :func:`damper_setup` from the same seed, so the CAN run and
+    the in-process run see the same noise.
+    """
+    from rths.sites.emulator_host import HostConfig
+
+    return HostConfig.model_validate({
+        "plant": "mr_damper", "sample_rate": float(rate_hz), "substeps": substeps, "seed": seed,
+        "noise": bool(noise), "quantize": bool(quantize),
+        "nodes": [{"node_id": node_id, "stroke": limits.stroke, "velocity": limits.velocity, "force": limits.force,
+                   "noise_displacement": NOISE_RMS_X, "noise_force": NOISE_RMS_F}],
+        "damper": {"node_id": driver_node, "time_constant": driver.time_constant,
+                   "rated_current": driver.rated_current, "setpoint_range": driver.setpoint_range}})
+
+
+def open_damper_can_setup(url: str, config=None, **kwargs):
+    """A :class:`~rths.sites.can_setup.CanSetup` of the MR damper lab on the bus ``url``.
+
+    ``config`` is a host configuration (default :func:`damper_host_config`); the emulator host is
+    started as :func:`rths.sites.can_setup.open_can_setup` does (a thread for ``virtual:``, an
+    ``rths emulator`` process otherwise); ``kwargs`` go to it.
+    """
+    from rths.sites.can_setup import open_can_setup
+
+    cfg = damper_host_config() if config is None else config
+    return open_can_setup(url, config=cfg, **kwargs)
 
 
 class IdealDamperSite:
@@ -370,12 +438,68 @@ def _metrics(res: SemiActiveResult) -> dict:
             out["current_lag_nrms_percent"] = nrms(res.current - res.current_target, res.current_target)
             out["law_switches_per_s"] = float(np.count_nonzero(np.diff(res.current_target))
                                               / (res.current_target.size * res.dt))
+            out["shaping"] = shaping_diagnostics(res)
         out["peak_actuator_velocity_mps"] = float(np.max(np.abs(np.gradient(res.x_true, res.dt))))
     else:
         out.update(J2=None, J2_true=None)
     if res.void:
         out["void_reason"] = res.void_reason
     out["wall_s"] = res.wall_s
+    return out
+
+
+def _dwells(target: np.ndarray) -> list[tuple[int, int, float]]:
+    """Runs of a constant target: ``(start, end, value)``, ``end`` exclusive."""
+    edges = np.concatenate([[0], np.flatnonzero(np.diff(target)) + 1, [target.size]])
+    return [(int(a), int(b), float(target[a])) for a, b in zip(edges[:-1], edges[1:])]
+
+
+def shaping_diagnostics(res: SemiActiveResult, driver: CurrentDriver = LARGE_SCALE_DRIVER,
+                        window_s: float = 0.5) -> dict:
+    """What decides whether a faster current can help a switching law: its dwell times against
+    the driver's transitions, and how often the damper is at its capacity.
+
+    The driver's fastest full transitions with command shaping (over-driving at the set-point
+    range ``r`` from 0 to the rating ``I``: ``tau ln(r / (r - I))``; back-driving from ``I`` to 0:
+    ``tau ln((I + r) / r)``; Jiang & Christenson 2012) are compared with the law's target dwells
+    (how long it holds 0 or ``I``): a dwell shorter than the transition is over before even the
+    shaped current gets there.  In the ``window_s`` before each storey's peak drift: the fraction
+    of time the coil current is at its rating, and the largest desired force over the largest
+    damper force there (above 1: the law asks for more than the damper gives, and its response
+    time no longer matters).
+
+    Returns
+    -------
+    dict
+        ``rise_ms``, ``fall_ms`` (shaped transitions), ``target_on_fraction``,
+        ``target_dwell_ms_median``, ``on_time_in_dwells_longer_than_rise``,
+        ``off_time_in_dwells_longer_than_fall``, ``current_at_rating_fraction``, and per storey
+        ``peak_window`` ``{"t_s", "current_at_rating_fraction", "mean_current_A",
+        "desired_over_damper_force"}``.
+    """
+    tau, rated, rng = driver.time_constant, driver.rated_current, driver.setpoint_range
+    rise, fall = tau * math.log(rng / (rng - rated)) if rng > rated else math.inf, tau * math.log((rated + rng) / rng)
+    dt, target, current = res.dt, res.current_target, np.abs(res.current)
+    runs = _dwells(target)
+    on = sum(b - a for a, b, v in runs if v != 0)
+    off = target.size - on
+    at_rating = current >= 0.98 * rated
+    out = {"rise_ms": 1e3 * rise, "fall_ms": 1e3 * fall, "target_on_fraction": on / target.size,
+           "target_dwell_ms_median": 1e3 * dt * float(np.median([b - a for a, b, _ in runs])),
+           "on_time_in_dwells_longer_than_rise": sum(b - a for a, b, v in runs if v != 0 and (b - a) * dt >= rise)
+           / max(on, 1),
+           "off_time_in_dwells_longer_than_fall": sum(b - a for a, b, v in runs if v == 0 and (b - a) * dt >= fall)
+           / max(off, 1),
+           "current_at_rating_fraction": float(np.mean(at_rating)), "peak_window": []}
+    n = int(round(window_s / dt))
+    for j in range(res.drift.shape[1]):
+        kp = int(np.argmax(np.abs(res.drift[:, j])))
+        w = slice(max(0, kp - n), kp + 1)
+        force = float(np.max(np.abs(res.f_true[w])))
+        out["peak_window"].append({
+            "t_s": kp * dt, "current_at_rating_fraction": float(np.mean(at_rating[w])),
+            "mean_current_A": float(np.mean(current[w])),
+            "desired_over_damper_force": float(np.max(np.abs(res.desired_force[w]))) / force if force > 0 else None})
     return out
 
 
@@ -751,9 +875,12 @@ def normalised_peak_drift(entry: dict, strategy: str) -> float | None:
 
 def _goals(records: dict) -> dict:
     """The issue's goals per record: semi-active below passive-off at every storey; command shaping
-    below plain clipped-optimal, at every storey and on :func:`normalised_peak_drift`."""
+    below plain clipped-optimal, at every storey and on :func:`normalised_peak_drift`; the latter
+    also for the ideal-actuator reference (the building and damper without the RTHS's actuator
+    tracking error), where it ran."""
     out = {"semiactive_below_passive_off_every_storey": {}, "shaped_below_clipped_every_storey": {},
-           "shaped_below_clipped_normalised_peak_drift": {}}
+           "shaped_below_clipped_normalised_peak_drift": {},
+           "shaped_below_clipped_normalised_peak_drift_ideal_actuator": {}}
     for name, entry in records.items():
         drift = {s: np.array(m["peak_drift_m"]) for s, m in entry.items() if not m.get("void")}
         if "passive_off" in drift:
@@ -767,7 +894,100 @@ def _goals(records: dict) -> dict:
             na, nb = normalised_peak_drift(entry, "clipped_optimal_shaped"), normalised_peak_drift(entry, "clipped_optimal")
             if na is not None and nb is not None:
                 out["shaped_below_clipped_normalised_peak_drift"][name] = bool(na < nb)
+            ideal = [entry[s].get("ideal_actuator") for s in SHAPING_PAIR]
+            if all(ideal) and "uncontrolled" in entry:
+                unc = np.array(entry["uncontrolled"]["peak_drift_m"])
+                ic, ish = (float(np.max(np.array(i["peak_drift_m"]) / unc)) for i in ideal)
+                out["shaped_below_clipped_normalised_peak_drift_ideal_actuator"][name] = bool(ish < ic)
     return out
+
+
+#: The two laws the command-shaping comparison is about.
+SHAPING_PAIR = ("clipped_optimal", "clipped_optimal_shaped")
+
+
+def weight_sweep(records: dict, q_values=(0.1, 0.3, 1.0, 3.0, 10.0, 30.0), *, rate_hz: float = RATE_HZ,
+                 seed: int = 0, controller=None, uncontrolled: dict | None = None, done: dict | None = None,
+                 progress: Callable | None = None) -> dict:
+    """Clipped-optimal with and without command shaping over the LQR drift weight ``q_drift``.
+
+    Dyke et al. (1996) tune the weights of the H2/LQG design per device: a damper whose current
+    follows faster may be best served by another weight.  So each law is run at every weight on
+    every record, and each law's design is chosen on all the records together: the weight with
+    the smallest worst-record normalised peak drift (:func:`normalised_peak_drift`).  The
+    comparison is reported both at each law's own best weight and at every common weight.
+
+    Parameters
+    ----------
+    records : dict
+        ``{name: GroundMotion}``, already scaled.
+    q_values : sequence of float
+        The weights.
+    uncontrolled : dict, optional
+        ``{name: peak drifts}`` of the uncontrolled building (computed when absent).
+    done : dict, optional
+        ``{(name, law, q): metrics}`` of runs made already (the benchmark's own, at its weight).
+
+    Returns
+    -------
+    dict
+        ``{"q_drift", "records": {name: {law: [metrics per weight]}}, "best": {law: {"q_drift",
+        "worst_normalised_peak_drift"}}, "goals": {...}}``; each entry has ``peak_drift_m``,
+        ``normalised_drift`` (per storey), ``normalised_peak_drift``,
+        ``desired_force_nrms_percent``, ``law_switches_per_s``, ``current_lag_nrms_percent``
+        and ``shaping`` (:func:`shaping_diagnostics`).
+    """
+    qs = [float(q) for q in q_values]
+    if not qs or not all(q > 0 for q in qs):
+        raise ValueError(f"q_values must be positive weights, got {list(q_values)}")
+    ctrl = controller if controller is not None else design_actuator_controller("model-based-fffb", 1.0 / rate_hz)
+    done = done or {}
+    out: dict = {"q_drift": qs, "selection": "each law at the weight with the smallest worst-record "
+                                             "normalised peak drift (the design chosen on all records together)",
+                 "records": {}}
+    for name, gm in records.items():
+        unc = np.array((uncontrolled or {}).get(name) or run_uncontrolled(gm, rate_hz=rate_hz).metrics["peak_drift_m"])
+        entry = out["records"][name] = {law: [] for law in SHAPING_PAIR}
+        for q in qs:
+            for law in SHAPING_PAIR:
+                m = done.get((name, law, q))
+                if m is None:
+                    res = run_building(gm, law, rate_hz=rate_hz, controller=ctrl, seed=seed, lqg={"q_drift": q})
+                    m = dict(res.metrics)
+                    if not res.void:
+                        m["desired_force_nrms_percent"] = nrms(res.fm - res.desired_force, res.desired_force)
+                drift = np.array(m["peak_drift_m"])
+                entry[law].append({"q_drift": q, "void": m["void"], "peak_drift_m": drift.tolist(),
+                                   "normalised_drift": (drift / unc).tolist(),
+                                   "normalised_peak_drift": float(np.max(drift / unc)),
+                                   **{k: m.get(k) for k in ("desired_force_nrms_percent", "law_switches_per_s",
+                                                            "current_lag_nrms_percent", "shaping")}})
+                if progress is not None:
+                    progress(name, f"{law} q_drift {q:g}", m)
+    out["best"] = {}
+    for law in SHAPING_PAIR:
+        worst = [max(out["records"][n][law][j]["normalised_peak_drift"] for n in records) for j in range(len(qs))]
+        j = int(np.argmin(worst))
+        out["best"][law] = {"q_drift": qs[j], "worst_normalised_peak_drift": worst[j], "index": j}
+    out["goals"] = _sweep_goals(out, list(records))
+    return out
+
+
+def _sweep_goals(sweep: dict, names: list[str]) -> dict:
+    """Shaped below clipped, each law at its best weight and at every common weight, per record."""
+    jc, js = sweep["best"]["clipped_optimal"]["index"], sweep["best"]["clipped_optimal_shaped"]["index"]
+    goals = {"shaped_below_clipped_at_best_weights_normalised_peak_drift": {},
+             "shaped_below_clipped_at_best_weights_every_storey": {},
+             "shaped_below_clipped_same_weight_normalised_peak_drift": {}}
+    for n in names:
+        c, sh = sweep["records"][n]["clipped_optimal"], sweep["records"][n]["clipped_optimal_shaped"]
+        goals["shaped_below_clipped_at_best_weights_normalised_peak_drift"][n] = bool(
+            sh[js]["normalised_peak_drift"] < c[jc]["normalised_peak_drift"])
+        goals["shaped_below_clipped_at_best_weights_every_storey"][n] = bool(
+            np.all(np.array(sh[js]["peak_drift_m"]) < np.array(c[jc]["peak_drift_m"])))
+        goals["shaped_below_clipped_same_weight_normalised_peak_drift"][n] = {
+            f"{a['q_drift']:g}": bool(b["normalised_peak_drift"] < a["normalised_peak_drift"]) for a, b in zip(c, sh)}
+    return goals
 
 
 def run_mr_damper_benchmark(records=("elcentro", "kobe"), *, scale: float = 0.4, record_dir=None,
@@ -870,8 +1090,13 @@ def format_table(result: dict) -> str:
             lines.append(f"{'':<10}{strategy:<24}{''.join(d)}{''.join(a)}{j2}{f}"
                          + ("  VOID" if m.get("void") else ""))
     goals = result.get("goals", {})
+    def yes(v) -> str:
+        if isinstance(v, dict):   # per weight
+            return "(" + ", ".join(f"q {q} {yes(b)}" for q, b in v.items()) + ")"
+        return "yes" if v else "NO"
+
     for key, per in goals.items():
-        lines.append(f"{key}: " + ", ".join(f"{k} {'yes' if v else 'NO'}" for k, v in per.items()))
+        lines.append(f"{key}: " + ", ".join(f"{k} {yes(v)}" for k, v in per.items()))
     if "force_tracking" in result:
         lines.append("force tracking: " + ", ".join(
             f"{law} {m['force_nrms_percent']:.1f} % NRMS" for law, m in result["force_tracking"].items()))
@@ -976,7 +1201,8 @@ DEFINITION_FIELDS = {
     "record": {"name", "scale", "units"},
     "controller": {"name", "options", "model"},
     "identification": {"duration_s", "current_A", "seed"},
-    "experimental": {"setup", "seed", "noise", "specimen", "driver", "stroke_m", "velocity_mps", "force_N"},
+    "experimental": {"setup", "seed", "noise", "specimen", "driver", "stroke_m", "velocity_mps", "force_N",
+                     "bus", "emulator", "node_id"},
     "semiactive": {"law", "command_shaping", "q_drift"},
 }
 
@@ -1008,9 +1234,12 @@ def run_definition(definition, base_dir: str | Path | None = None) -> dict:
     - ``[record] name (elcentro, or a .csv/.AT2 path relative to the file), scale, units``
     - ``[controller] name, options, model`` (model-based ones from an identified model)
     - ``[identification] duration_s, current_A, seed`` (the damper current it runs at)
-    - ``[experimental] setup = "emulated", seed, noise, specimen = {kind = "mr_damper", params =
-      "large-scale"}, driver = {time_constant, rated_current, setpoint_range}, stroke_m,
-      velocity_mps, force_N``
+    - ``[experimental] setup = "emulated" | "can", seed, noise, specimen = {kind = "mr_damper",
+      params = "large-scale"}, driver = {time_constant, rated_current, setpoint_range, node_id},
+      stroke_m, velocity_mps, force_N``; with ``setup = "can"`` also ``bus`` (default ``"udp:"``,
+      a private group per run), ``emulator`` (default true: start ``rths emulator`` with
+      :func:`damper_host_config`; false: the nodes are on the bus already) and ``node_id`` (the
+      actuator's, default 1; the driver's is ``driver.node_id``, default 2)
     - ``[semiactive] law (passive-off, passive-on, clipped-optimal), command_shaping, q_drift``
 
     Returns
@@ -1036,14 +1265,16 @@ def run_definition(definition, base_dir: str | Path | None = None) -> dict:
         raise UserError("[test] mode: the MR damper test runs in process in lockstep here; give mode = \"lockstep\"")
     if structure.get("kind", "mr-damper-building") != "mr-damper-building":
         raise UserError(f"[structure] kind {structure.get('kind')!r}: give kind = \"mr-damper-building\"")
-    if exp.get("setup", "emulated") != "emulated":
-        raise UserError("[experimental] setup: the MR damper's CAN nodes are not wired to rths run yet; "
-                        "give setup = \"emulated\"")
+    kind = exp.get("setup", "emulated")
+    if kind not in ("emulated", "can"):
+        raise UserError(f'[experimental] setup {kind!r}: give setup = "emulated" (in process) or "can" '
+                        "(the actuator and current-driver nodes behind a CAN bus)")
     specimen = exp.get("specimen", {"kind": "mr_damper"})
     if specimen.get("kind") != "mr_damper" or specimen.get("params", "large-scale") != "large-scale":
         raise UserError('[experimental] specimen: give {kind = "mr_damper", params = "large-scale"}')
     rate = float(test.get("rate_hz", RATE_HZ))
-    drv = exp.get("driver", {})
+    drv = dict(exp.get("driver", {}))
+    driver_node = int(drv.pop("node_id", 2))
     try:
         driver = CurrentDriver(**{k: float(v) for k, v in drv.items()}) if drv else LARGE_SCALE_DRIVER
     except TypeError:
@@ -1081,10 +1312,44 @@ def run_definition(definition, base_dir: str | Path | None = None) -> dict:
     limits = Limits(stroke=float(exp.get("stroke_m", DAMPER_LIMITS.stroke)),
                     velocity=float(exp.get("velocity_mps", DAMPER_LIMITS.velocity)),
                     force=float(exp.get("force_N", DAMPER_LIMITS.force)))
-    setup = damper_setup(1.0 / rate, int(exp.get("seed", 0)), noise=bool(exp.get("noise", True)),
-                         driver=driver, limits=limits)
-    res = run_building(gm, strategy, rate_hz=rate, controller=ctrl, setup=setup, driver=driver, lqg=lqg,
-                       structure=building(float(structure.get("damping", 0.02))),
-                       integrator=str(structure.get("integrator", "rk4")))
-    return {"test": test.get("name", ""), "strategy": strategy, "record": rec.get("name", "elcentro"),
-            "metrics": res.metrics}
+    seed, noise = int(exp.get("seed", 0)), bool(exp.get("noise", True))
+    if kind == "can":
+        setup = _can_setup(exp, rate, seed, noise, driver, limits, driver_node)
+    else:
+        setup = damper_setup(1.0 / rate, seed, noise=noise, driver=driver, limits=limits)
+    try:
+        res = run_building(gm, strategy, rate_hz=rate, controller=ctrl, setup=setup, driver=driver, lqg=lqg,
+                           structure=building(float(structure.get("damping", 0.02))),
+                           integrator=str(structure.get("integrator", "rk4")))
+    finally:
+        if kind == "can":
+            setup.close()
+    out = {"test": test.get("name", ""), "strategy": strategy, "record": rec.get("name", "elcentro"),
+           "setup": kind, "metrics": res.metrics}
+    if kind == "can":
+        out["bus"] = setup.master.bus.channel_info
+    return out
+
+
+def _can_setup(exp: dict, rate: float, seed: int, noise: bool, driver: CurrentDriver, limits: Limits,
+               driver_node: int):
+    """The CAN setup of ``[experimental] setup = "can"``: actuator and driver nodes on ``bus``."""
+    import random
+
+    from rths.bus.can import parse_bus_url
+    from rths.errors import UserError
+
+    bus = str(exp.get("bus", "udp:"))
+    try:
+        parse_bus_url(bus)
+    except ValueError as exc:
+        raise UserError(f"[experimental] bus: {exc}") from None
+    if bus == "udp:":   # the default group is shared by every run on the host: this run gets its own
+        bus = f"udp:ff11::{random.randrange(0x100, 0xFFFF):x}@{random.randrange(40000, 60000)}"
+    try:
+        cfg = damper_host_config(rate, seed, noise=noise, driver=driver, limits=limits,
+                                 node_id=int(exp.get("node_id", 1)), driver_node=driver_node)
+    except ValueError as exc:
+        raise UserError(f"[experimental]: {exc}") from None
+    spawn = bool(exp.get("emulator", True))
+    return open_damper_can_setup(bus, cfg, spawn_emulator=spawn, replica=True)
