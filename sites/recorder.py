@@ -469,18 +469,29 @@ class Recorder:
     # -- ending ---------------------------------------------------------------------------------
     def close(self) -> None:
         """Drain the queue, write the summary and footer, release the file. Idempotent."""
-        if self._closed:
+        if not self._drain():
             return
-        self._closed = True
-        self._room = 0
-        if self._fault == "stop":   # a stalled writer drains what it can before the footer
-            self._fault = None
-        self._stop.set()
-        self._thread.join()
         self._writer.close()
         for ch in self._channels:
             if ch is not None:
                 ch.close()
+
+    def _drain(self) -> bool:
+        """Refuse new messages, end an injected stall and let the thread empty the queue; False
+        if the recorder was closed already."""
+        if self._closed:
+            return False
+        self._closed = True
+        self._room = 0
+        if self._fault == "stop":   # a stalled writer drains what it can before the footer
+            self._resume()
+            self._fault = None
+        self._stop.set()
+        self._thread.join()
+        return True
+
+    def _resume(self) -> None:
+        """End a ``stop`` fault (the writer thread only checks the flag)."""
 
     def __enter__(self) -> "Recorder":
         return self
@@ -559,6 +570,12 @@ class ProcessRecorder(Recorder):
         self._fault = kind
         os.kill(self._proc.pid, signal.SIGKILL if kind == "kill" else signal.SIGSTOP)
 
+    def _resume(self) -> None:
+        import signal
+
+        if self._proc.poll() is None:   # a stalled child drains before its footer
+            os.kill(self._proc.pid, signal.SIGCONT)
+
     def _run(self) -> None:
         q, out, batch_size = self._q, self._proc.stdin, self.BATCH
         while True:
@@ -579,18 +596,10 @@ class ProcessRecorder(Recorder):
 
     def close(self) -> None:
         """Ship what is queued, close the pipe and wait for the child's summary and footer."""
-        import signal
         import subprocess
 
-        if self._closed:
+        if not self._drain():
             return
-        self._closed = True
-        self._room = 0
-        if self._fault == "stop" and self._proc.poll() is None:   # a stalled child drains before its footer
-            os.kill(self._proc.pid, signal.SIGCONT)
-            self._fault = None
-        self._stop.set()
-        self._thread.join()
         try:
             out, _ = self._proc.communicate(timeout=60.0)   # closes the pipe: the child's EOF
         except subprocess.TimeoutExpired:

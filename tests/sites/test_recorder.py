@@ -151,9 +151,10 @@ def test_an_existing_file_is_not_overwritten_unless_asked(tmp_path):
 
 _WRITER = textwrap.dedent("""
     import sys, time
-    from rths.sites.recorder import Recorder
+    from rths.sites import recorder
     rate = 1024.0
-    rec = Recorder(sys.argv[1], "exp", dt=1 / rate)
+    rec = getattr(recorder, sys.argv[2])(sys.argv[1], "exp", dt=1 / rate)
+    print("child", getattr(rec, "pid", 0), flush=True)
     t0 = time.monotonic()
     k = 0
     while True:
@@ -169,14 +170,16 @@ _WRITER = textwrap.dedent("""
 """)
 
 
-def test_a_writer_killed_with_sigkill_leaves_its_complete_chunks(tmp_path):
-    path = tmp_path / "killed.mcap"
+def _kill_after(tmp_path, path, design: str, steps: int) -> tuple[int, int]:
+    """Run a 1024 Hz writer of ``design`` in its own process, SIGKILL it after ``steps`` steps;
+    returns the steps it had logged and its recorder process's pid (0 for the thread design)."""
     script = tmp_path / "writer.py"
     script.write_text(_WRITER)
-    proc = subprocess.Popen([sys.executable, str(script), str(path)], stdout=subprocess.PIPE, text=True)
+    proc = subprocess.Popen([sys.executable, str(script), str(path), design], stdout=subprocess.PIPE, text=True)
     try:
+        child = int(proc.stdout.readline().split()[1])
         k_seen = 0
-        while k_seen < 2048:           # two seconds of recording
+        while k_seen < steps:
             line = proc.stdout.readline()
             assert line, "writer ended early"
             k_seen = int(line)
@@ -184,6 +187,12 @@ def test_a_writer_killed_with_sigkill_leaves_its_complete_chunks(tmp_path):
     finally:
         proc.kill()
         proc.wait()
+    return k_seen, child
+
+
+def test_a_writer_killed_with_sigkill_leaves_its_complete_chunks(tmp_path):
+    path = tmp_path / "killed.mcap"
+    k_seen, _ = _kill_after(tmp_path, path, "Recorder", 2048)   # two seconds of recording
     with pytest.raises(Exception):      # no footer: the summary-based reader refuses the file
         with open(path, "rb") as f:
             list(make_reader(f).iter_messages())
@@ -215,43 +224,10 @@ def test_an_event_without_a_step_and_a_bad_message_never_stop_the_recording(tmp_
     assert rec.stats()["failed"] == 1
 
 
-_SITE = textwrap.dedent("""
-    import sys, time
-    from rths.sites.recorder import ProcessRecorder
-    rate = 1024.0
-    rec = ProcessRecorder(sys.argv[1], "exp", dt=1 / rate)
-    print("child", rec.pid, flush=True)
-    t0 = time.monotonic()
-    k = 0
-    while True:
-        t = k / rate
-        rec.log_trial(k, t, 1e-6 * k)
-        if k % 32 == 0:
-            print(k, flush=True)
-            wait = t0 + t - time.monotonic()
-            if wait > 0:
-                time.sleep(wait)
-        k += 1
-""")
-
-
 def test_a_site_killed_with_sigkill_leaves_a_complete_file_written_by_its_recorder_process(tmp_path):
     """The writer process sees its pipe close when the site dies, and writes summary and footer."""
     path = tmp_path / "site.mcap"
-    script = tmp_path / "site.py"
-    script.write_text(_SITE)
-    proc = subprocess.Popen([sys.executable, str(script), str(path)], stdout=subprocess.PIPE, text=True)
-    try:
-        child = int(proc.stdout.readline().split()[1])
-        k_seen = 0
-        while k_seen < 1024:
-            line = proc.stdout.readline()
-            assert line, "site ended early"
-            k_seen = int(line)
-        os.kill(proc.pid, signal.SIGKILL)
-    finally:
-        proc.kill()
-        proc.wait()
+    k_seen, child = _kill_after(tmp_path, path, "ProcessRecorder", 1024)
     deadline = time.monotonic() + 30.0
     while time.monotonic() < deadline and os.path.exists(f"/proc/{child}") and \
             "zombie" not in open(f"/proc/{child}/status").read():
@@ -261,7 +237,7 @@ def test_a_site_killed_with_sigkill_leaves_a_complete_file_written_by_its_record
     s = read_site(path)
     assert s.complete
     k = s.streams["trial"]["k"]
-    assert n == k.size and np.array_equal(k, np.arange(k.size))
+    assert n == k.size + s.streams["daq"]["k"].size and np.array_equal(k, np.arange(k.size))
     assert np.array_equal(s.streams["trial"]["xd"][:, 0], 1e-6 * k)
     # lost: what was still in the site's queue, a few shipper periods (5 ms) at 1024 Hz
     assert k_seen - k[-1] <= 0.3 * 1024, (k_seen, k[-1])
