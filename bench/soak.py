@@ -109,32 +109,27 @@ def watch_memory(runs_dir: Path, stop: threading.Event, samples: dict) -> None:
                     samples.setdefault(name, []).append((time.monotonic() - t0, kb))
 
 
-def fault_detections(summary: dict, exp_events: list, injections: list) -> list:
-    """For each injected link spike: how long after it the lab's late-data monitor went beyond
-    extrapolation (the transition to holding), in test time; None if not within a second.
+def fault_detections(exp_events: list, injections: list) -> list:
+    """For each injected link spike: how long after it (ms) the lab's late-data monitor went
+    beyond extrapolation, to holding; None if not within a second.
 
-    The injection time is the coordinator's (seconds since it started); the test's clock starts
-    at the coordinator's ``start`` (within the few milliseconds the first trial takes).
+    Both times are this host's wall clock: the injection's (``rths run``'s summary) and the log
+    time of the lab's late-data event in its MCAP file.  (The lab's step count is no clock: the
+    ticks its clock skipped are not steps.)
     """
     import ast
 
-    start = next((t for t, site, state, _ in summary.get("events") or [] if site == "coordinator"
-                  and state == "start"), None)
     holds = []
     for e in exp_events:
         msg = e.get("message", "")
         if e.get("name") == "late-data" and msg.startswith("late data: "):
-            d = ast.literal_eval(msg[len("late data: "):])
-            if d.get("to") in ("holding", "aborted"):
-                holds.append(float(d["time_s"]))
+            if ast.literal_eval(msg[len("late data: "):]).get("to") in ("holding", "aborted"):
+                ts = e.get("timestamp") or {}
+                holds.append(ts.get("sec", 0) + 1e-9 * ts.get("nsec", 0))
     out = []
     for inj in injections:
-        at = inj.get("injected_at_s")
-        if at is None or start is None:
-            out.append(None)
-            continue
-        t_inj = at - start
-        after = [h - t_inj for h in holds if -0.05 <= h - t_inj <= 1.0]
+        t = inj.get("injected_unix")
+        after = [h - t for h in holds if t is not None and 0.0 <= h - t <= 1.0]
         out.append(round(min(after) * 1e3, 1) if after else None)
     return out
 
@@ -180,6 +175,7 @@ def main(argv=None) -> int:
                     help="the lab's loop rate (Hz), a multiple of --rate (multi-rate: the lab's "
                          "predictor-corrector fills the steps and its fast loop never waits on the link)")
     ap.add_argument("--out", default=str(HERE / "results" / "soak.json"))
+    ap.add_argument("--keep", metavar="DIR", help="copy the run directory (recordings, logs) here")
     args = ap.parse_args(argv)
     from rths.analysis.recording import read_recording
 
@@ -222,7 +218,8 @@ def main(argv=None) -> int:
             "minutes": args.minutes, "record_s": seconds, "wall_s": wall, "exit_code": proc.returncode,
             "state": summary["state"], "reason": summary["reason"], "steps": steps,
             "steps_in_mcap": kept, "no_data_lost": all(v == steps for v in kept.values()),
-            "faults": [{k: i.get(k) for k in ("scenario", "injected_at_s", "detail", "error", "detected_by")}
+            "faults": [{k: i.get(k) for k in ("scenario", "injected_at_s", "injected_unix", "test_time_s", "detail", "error",
+                                                   "detected_by")}
                        for i in injections],
             "faults_injected_without_error": None if not injections else all(
                 i.get("error") is None and i.get("injected_at_s") is not None for i in injections),
@@ -233,7 +230,7 @@ def main(argv=None) -> int:
             "rss_growth_percent": {s: growth(v) for s, v in samples.items()},
             "rss_mib_max": {s: max(kb for _, kb in v) / 1024.0 for s, v in samples.items()},
         }
-        detected = fault_detections(summary, rec.sites["experimental"].events if "experimental" in rec.sites else [],
+        detected = fault_detections(rec.sites["experimental"].events if "experimental" in rec.sites else [],
                                     injections)
         for row, ms in zip(out["faults"], detected):
             row["lab_held_after_ms"] = ms   # the late-data monitor went past extrapolation
@@ -242,6 +239,10 @@ def main(argv=None) -> int:
         out["memory_flat"] = all(g is not None and g < 10.0 for g in out["rss_growth_percent"].values())
         plot(samples, Path(args.out).with_name("soak_rss.png"))
         out["events"] = summary.get("events")
+        if args.keep:
+            import shutil
+
+            shutil.copytree(summary["run_dir"], Path(args.keep) / Path(summary["run_dir"]).name, dirs_exist_ok=True)
     print(json.dumps(out, indent=2, default=str))
     Path(args.out).write_text(json.dumps(out, indent=2, default=str))
     return 0

@@ -81,6 +81,7 @@ class ServeReport:
     events: list = field(default_factory=list)   # the first MAX_EVENTS late-data transitions
     events_total: int = 0                          # all of them (every one is in the MCAP events)
     slowdown: float | None = None       # continuous: wall time over simulated time
+    clock_t0_unix: float | None = None  # real time: the wall time the lab's clock started (its t = 0)
     xd: "StepSeries | list" = field(default_factory=list, repr=False)   # the targets executed (received or predicted)
 
     #: late-data transitions kept in :attr:`events` (a half-hour test on a noisy link has tens of thousands)
@@ -226,6 +227,7 @@ class ActorSite:
                 buffer.push(t.k, t, t.t_ns * 1e-9, time.time())
             self._trials.clear()
         clock.start()
+        rep.clock_t0_unix = time.time() + (clock.tick - time.monotonic())   # its first tick is t = 0
         history: list[tuple[float, float, float]] = []
         k = -1
         while k + 1 < n_steps:
@@ -315,6 +317,7 @@ class ActorSite:
         queued = 0        # the newest target handed to the generator
         published = -1    # the newest daq sent
         clock.start()
+        rep.clock_t0_unix = time.time() + (clock.tick - time.monotonic())   # its first tick is t = 0
         j = 0
         while published < n_steps - 1:
             self._drain(queued + 1)

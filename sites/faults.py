@@ -267,6 +267,7 @@ class Injector:
     bus_url: str | None = None
     node_ids: list = field(default_factory=lambda: [1])
     injected_at: float | None = None      # coordinator clock (s since its start)
+    injected_unix: float | None = None    # wall clock, to place the fault on the lab's clock
     detail: str | None = None
     error: str | None = None
     stopped: list = field(default_factory=list)
@@ -303,6 +304,7 @@ class Injector:
         try:
             self.detail = self._act()
             self.injected_at = self.coordinator.elapsed()
+            self.injected_unix = time.time()
             self.coordinator.note("injector", "injected", f"{self.injection.scenario}: {self.detail}",
                                   at=self.injected_at)
         except Exception as exc:  # noqa: BLE001 - reported in the summary, the run goes on

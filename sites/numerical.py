@@ -228,12 +228,15 @@ def _await_exit(commands: _Commands, watch: LivelinessWatch, timeout: float = 10
 
 
 def _open_recorder(defn, run_dir: Path, site: str, model=None):
-    from rths.sites.recorder import ProcessRecorder
+    import os
+
+    from rths.sites.recorder import ProcessRecorder, Recorder
     from rths.sites.test_definition import dump_toml
 
     # the encoding and writing run in a child process: none of it competes with the loop for the
-    # interpreter (bench/recorder_cost.py)
-    rec = ProcessRecorder(Path(run_dir) / f"{site}.mcap", site, dt=defn.dt,
+    # interpreter (bench/recorder_cost.py); RTHS_RECORDER=thread keeps them in a thread of the site
+    design = Recorder if os.environ.get("RTHS_RECORDER") == "thread" else ProcessRecorder
+    rec = design(Path(run_dir) / f"{site}.mcap", site, dt=defn.dt,
                    n_actuators=model.substructure.n_actuators if model else 1, overwrite=True)
     rec.write_metadata("rths.test", {"toml": dump_toml(defn), "digest": digest(defn)})
     return rec

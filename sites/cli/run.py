@@ -536,6 +536,10 @@ def _injection_summary(injection, injector, outcome, probe) -> dict:
     if t_inj is None or outcome is None:
         return out
     out["injected_at_s"] = round(t_inj, 4)
+    out["injected_unix"] = getattr(injector, "injected_unix", None)   # to find it in the recordings' log times
+    t0 = (outcome.reports.get("experimental") or {}).get("clock_t0_unix")
+    if t0 is not None and out["injected_unix"] is not None:
+        out["test_time_s"] = round(out["injected_unix"] - t0, 4)   # since the lab's clock started
     out["site_stopped_s"] = None   # the experimental site began its soft stop (HOLD, ramp to rest)
     for t, site, state, detail in outcome.events:
         if site not in ("numerical", "experimental") or state not in ("stopping", "finished", "gone") or t < t_inj - 1e-3:
