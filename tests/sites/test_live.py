@@ -156,7 +156,9 @@ def test_the_wire_tap_serves_a_distributed_runs_trials_and_measurements():
     th.start()
     want = ["/rths/numerical/trial", "/rths/experimental/daq", "/rths/experimental/command"]
     try:
-        topics, got = asyncio.run(_client(live.url, want))
+        # the two publishers' samples reach the tap's two subscribers on their own threads, so a
+        # daq may be handled before the trial it is compared with (no error then): collect enough
+        topics, got = asyncio.run(_client(live.url, want, min_each=40))
     finally:
         stop.set()
         th.join()
