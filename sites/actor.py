@@ -227,7 +227,7 @@ class ActorSite:
                 buffer.push(t.k, t, t.t_ns * 1e-9, time.time())
             self._trials.clear()
         clock.start()
-        rep.clock_t0_unix = time.time() + (clock.tick - time.monotonic())   # its first tick is t = 0
+        rep.clock_t0_unix = clock.first_tick_unix()
         history: list[tuple[float, float, float]] = []
         k = -1
         while k + 1 < n_steps:
@@ -317,7 +317,7 @@ class ActorSite:
         queued = 0        # the newest target handed to the generator
         published = -1    # the newest daq sent
         clock.start()
-        rep.clock_t0_unix = time.time() + (clock.tick - time.monotonic())   # its first tick is t = 0
+        rep.clock_t0_unix = clock.first_tick_unix()
         j = 0
         while published < n_steps - 1:
             self._drain(queued + 1)

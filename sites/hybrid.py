@@ -228,6 +228,10 @@ class Periodic:
             self.late_ticks += 1
         return lateness
 
+    def first_tick_unix(self) -> float:
+        """The wall time (``time.time()``) of the first tick after :meth:`start`: the clock's t = 0."""
+        return time.time() + (self.tick - time.monotonic())
+
     def deadline(self) -> float:
         """When this step's measurement must be in: just before the next tick."""
         return self.tick + self.period - self.margin
@@ -441,6 +445,13 @@ def _loop(numerical, site, clock, limits, trial, n, rec, progress, abort, one, o
     return reason
 
 
+def _touched(shape, dtype=float, fill=0):
+    """An array filled now, so its pages are resident before the test (no page faults during it)."""
+    a = np.empty(shape, dtype=dtype)
+    a.fill(fill)
+    return a
+
+
 class StepSeries:
     """One number per step in an array allocated (and touched) before the run.
 
@@ -451,8 +462,7 @@ class StepSeries:
     """
 
     def __init__(self, n: int, dtype=float) -> None:
-        self._a = np.empty(max(16, int(n)), dtype=dtype)
-        self._a.fill(0)   # touch every page now, not during the test
+        self._a = _touched(max(16, int(n)), dtype)
         self.n = 0
 
     def append(self, value) -> None:
@@ -483,9 +493,7 @@ class _Record:
         act = (n,) if one else (n, n_act)
 
         def buf(shape, dtype=float):
-            a = np.empty(shape, dtype=dtype)
-            a.fill(np.nan if dtype is float else 0)   # touch every page now, not during the test
-            return a
+            return _touched(shape, dtype, np.nan if dtype is float else 0)
 
         self.xd, self.xm, self.fm, self.u, self.tx, self.tf = (buf(act) for _ in range(6))
         self.xh = buf((n,) + np.shape(response))
