@@ -54,12 +54,12 @@ from scipy import optimize
 from rths.errors import UserError
 
 __all__ = [
-    "LabModel", "DelayMargin", "LinkStats", "PolicyAdvice", "PolicyRefused",
+    "LabModel", "DelayMargin", "LinkStats", "PolicyAdvice", "PolicyRefused", "playout_delay_s",
     "ideal_lab", "plant_lab", "sampled_lab",
     "interface_receptance", "hybrid_loop", "smith_loop",
     "critical_delay", "partition_margin", "vrths_margin", "discrete_critical_delay",
     "sdof_critical_delay", "sdof_critical_delay_approx",
-    "link_stats", "recommend_policy", "check_policy", "POLICIES",
+    "link_stats", "recommend_policy", "playout_delay_s", "check_policy", "POLICIES",
 ]
 
 #: the time-scale policies of a distributed test
@@ -536,6 +536,25 @@ class PolicyAdvice:
     bridged_s: float
     slowdown: float | None
     text: str
+
+
+def playout_delay_s(link: LinkStats, margin_s: float = 0.002) -> float:
+    """The jitter buffer's playout delay for trials over a link measured by its round trips.
+
+    The uplink delay is the round trip less the downlink's, and the downlink takes at least
+    half the fastest round trip on a symmetric link, so ``p99 - min / 2`` bounds the uplink's
+    p99 without assuming the two directions independent (half the round trip's p99 does not:
+    it divides the jitter of one direction by about sqrt 2, and one trial in ten came late over
+    60 +/- 10 ms).  ``margin_s`` absorbs the sender's late wake-ups.
+
+    Parameters
+    ----------
+    link : LinkStats
+        Round trips of the link.
+    margin_s : float
+        Added to the bound (s).
+    """
+    return link.p99_s - 0.5 * link.min_s + margin_s
 
 
 class PolicyRefused(UserError):

@@ -163,12 +163,16 @@ class CanBus(can.BusABC):
 
     def _recv_udp(self, timeout: float | None) -> can.Message | None:
         """udp fast path: drop our own echo before unpacking it (the tag is in the datagram)."""
-        result = self._raw.recv(timeout)
-        if not result:
-            return None
-        data, _, timestamp = result
-        if self._tag_bytes in data:
-            return None
+        while True:
+            result = self._raw.recv(timeout)
+            if not result:
+                return None
+            data, _, timestamp = result
+            if self._tag_bytes not in data:
+                break
+            # our own echo: read on (without waiting again), so that None means nothing else
+            # has arrived, not that the frame before the others was ours
+            timeout = 0.0
         try:
             msg = _udp_utils.unpack_message(data, replace={"timestamp": timestamp}, check=True)
         except Exception as exc:  # noqa: BLE001 - as python-can's own udp_multicast does

@@ -400,11 +400,15 @@ class CanMaster:
         u1, u2 = _strict(self.tpdo1), _strict(self.tpdo2)
         while need:
             now = clock()
-            self._check_heartbeats(now)
             if now >= deadline:
+                self._check_heartbeats(now)
                 return False
             msg = recv(0.0 if poll else min(deadline - now, 0.05))
             if msg is None:
+                # heartbeats are judged with the bus read up to now: after a pause of the loop
+                # (the predicted policy waits seconds for its agreed start) the socket holds
+                # the heartbeats that came meanwhile, behind the frames sent before the pause
+                self._check_heartbeats(clock())
                 continue
             cob = msg.arbitration_id
             if self.frame_hook is not None:
@@ -441,6 +445,7 @@ class CanMaster:
                     need -= 1
                 continue
             self._other(cob, msg.data)
+        self._check_heartbeats(clock())   # every frame queued before this cycle's TPDOs is read
         return True
 
     def _optional_tpdos(self) -> dict:

@@ -162,6 +162,7 @@ class ActorSite:
         self._last_seq: int | None = None
         self._seq = 0
         self._daq_sent_ns: dict[int, int] = {}
+        self._schedule = (0.0, 1.0)   # predicted: (wall time the schedule sends trial 0, period)
         self._lat = StepSeries(n_steps)   # link round trips (s)
         self._stale: list[tuple[int, float]] = []
         serve = {"lockstep": self._serve_lockstep, "realtime": self._serve_realtime,
@@ -222,11 +223,17 @@ class ActorSite:
             # loop sends trial k just after its tick k - 2 (rths.sites.hybrid), and both clocks
             # start at the time the coordinator gave (policy.t0)
             clock.start_at = policy.t0 + policy.playout_s - 2 * clock.period
+            self._schedule = (policy.t0 - 2 * clock.period, clock.period)
             for k_early in sorted(self._trials):
                 t = self._trials[k_early]
-                buffer.push(t.k, t, t.t_ns * 1e-9, time.time())
+                buffer.push(t.k, t, self._scheduled_send_s(t.k), time.time())
             self._trials.clear()
-        clock.start()
+        clock.start()   # (a full collection first: tens of milliseconds on this heap)
+        # the agreed start (predicted) is seconds away: wait for it here, before the first
+        # set-point goes out, or the node's set-point watchdog (RPDO event timer) fires meanwhile
+        if buffer is not None and not self._sleep_until(clock.first_tick_unix() - 0.005):
+            rep.state, rep.reason = "aborted", self.stop_reason
+            return
         rep.clock_t0_unix = clock.first_tick_unix()
         history: list[tuple[float, float, float]] = []
         k = -1
@@ -241,13 +248,16 @@ class ActorSite:
                     targets.fill(*self._stale.pop())
             else:
                 self._drain(k, buffer)
-                # released when due by this step's tick (the command leaves before the tick)
-                released = buffer.pop(time.time() + (clock.next_tick() - time.monotonic()))
+                # released when due by this step's tick (the command leaves before the tick); half
+                # a period of tolerance: trial k is due exactly at tick k, in two clocks' rounding
+                released = buffer.pop(time.time() + (clock.next_tick() - time.monotonic()) + 0.5 * clock.period)
                 chosen = released[1] if released is not None else None
                 if chosen is not None and chosen.k > k:
                     # the lab's clock skipped ticks (an overrun): it is at the step the playout
-                    # schedule says, the steps in between are lost (the Smith predictor bridges them)
+                    # schedule says, the steps in between are lost (the Smith predictor bridges
+                    # them; the controller steps through them, interpolated, unexecuted)
                     rep.lost_steps += chosen.k - k
+                    local.bridge(_bridge_targets(history[-1], _values(chosen, True), chosen.k - k))
                     k = targets.k = chosen.k
                     targets.k -= 1
             if k == 0:
@@ -399,9 +409,19 @@ class ActorSite:
         if sent is not None:
             self._lat.append((time.monotonic_ns() - sent) * 1e-9)
         if buffer is not None:
-            buffer.push(msg.k, msg, msg.t_ns * 1e-9, time.time())
+            buffer.push(msg.k, msg, self._scheduled_send_s(msg.k), time.time())
         else:
             self._trials[msg.k] = msg
+
+    def _scheduled_send_s(self, k: int) -> float:
+        """When the agreed schedule sends trial ``k`` (wall time): the jitter buffer's reference.
+
+        Not the trial's send stamp: a numerical site that wakes late (its clock sleeps) would
+        make its trial late at the lab by as much, with the playout margin added on both sides;
+        on the schedule, the margin absorbs the sender's lateness as well as the link's jitter.
+        """
+        t0, period = self._schedule
+        return t0 + k * period
 
     def _drain(self, k: int, buffer=None) -> None:
         """Take every message that arrived (the trial of the next step usually among them)."""
@@ -444,6 +464,14 @@ class ActorSite:
                 # 2-core machine it is the process that produces this trial)
                 sleep(50e-6)
         return None
+
+    def _sleep_until(self, t_unix: float) -> bool:
+        """Sleep until wall time ``t_unix``, in slices that honour a stop; False if stopped."""
+        while (left := t_unix - time.time()) > 0:
+            if self._check_stop(0):
+                return False
+            time.sleep(min(left, 0.05))
+        return True
 
     def _check_stop(self, k: int) -> bool:
         """A coordinator command or a departed numerical site stops the loop (sets stop_reason)."""
@@ -494,6 +522,12 @@ class ActorSite:
         internals = self._internals()
         if internals:
             rec.log_controller(k, t, internals)
+
+
+def _bridge_targets(last: tuple, new: tuple, n: int) -> list[tuple[float, float, float]]:
+    """The ``n`` targets between the last executed ``(xd, vd, ad)`` and the next one, linearly."""
+    a, b = np.asarray(last, float), np.asarray(new, float)
+    return [tuple(a + (b - a) * (i / (n + 1))) for i in range(1, n + 1)]
 
 
 def _predicted_rates(cmd: float, history: list, period: float) -> tuple[float, float]:

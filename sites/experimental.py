@@ -13,6 +13,7 @@ real-time clock).  When the test ends for any reason the actuators go to HOLD.
 from __future__ import annotations
 
 import logging
+import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -39,6 +40,10 @@ class LabLimits:
     force_N: float = 8900.0
     max_rate_hz: float = 8192.0
     max_realtime_rate_hz: float = 2048.0    # over CAN between two processes (bench/can_cycle.py)
+
+
+#: predicted: the longest overrun of the lab's clock that is caught up rather than skipped (s)
+CATCH_UP_S = 0.01
 
 
 def emulator_config(defn: TestDefinition) -> dict:
@@ -101,7 +106,11 @@ def check_experimental(defn: TestDefinition, lab: LabLimits = LabLimits()) -> li
 
 
 def prepare_controller(defn: TestDefinition, setup, run_dir: Path | None = None, *, progress=None):
-    """Identify (if the controller needs a model and none is given) and design the controller.
+    """Identify (if the controller or the ``predicted`` policy needs a model and none is given)
+    and design the controller.
+
+    The ``predicted`` policy's Smith predictor runs a model of this site at the numerical site
+    (its controller on the identified transfer system), whatever the controller itself needs.
 
     Returns ``(controller, model_path or None, model or None)``; the identified model is written
     to ``run_dir/model.json``.
@@ -114,7 +123,7 @@ def prepare_controller(defn: TestDefinition, setup, run_dir: Path | None = None,
     c = defn.controller
     cls = CONTROLLERS[c.name]
     model, path = None, None
-    if getattr(cls, "needs_model", False):
+    if getattr(cls, "needs_model", False) or defn.link.policy == "predicted":
         if c.model:
             path = defn.path(c.model)
             model = IdentifiedModel.load(path)
@@ -239,8 +248,8 @@ def serve_experimental(defn: TestDefinition, *, listen: list[str], connect: list
 
                 n_steps = int(msg.body["n_steps"])
                 policy = Policy.from_dict(msg.body.get("policy") or {"name": "realtime" if defn.realtime else "lockstep"})
-                clock = (Periodic(defn.actuator_dt, spin=min(defn.actuator_dt, defn.experimental.spin_us * 1e-6))
-                         if defn.realtime else None)
+                clock = (Periodic(defn.actuator_dt, spin=min(defn.actuator_dt, defn.experimental.spin_us * 1e-6),
+                                  **_catch_up(policy, defn.actuator_dt)) if defn.realtime else None)
                 probe_sub.undeclare()   # no callbacks into the spinning loop
                 say({"state": "running"})
                 report = actor.serve(n_steps, clock, policy)
@@ -268,6 +277,21 @@ def serve_experimental(defn: TestDefinition, *, listen: list[str], connect: list
                 pass
         session.close()
     return code
+
+
+def _catch_up(policy, period: float) -> dict:
+    """The lab clock's overrun rule: ``predicted`` catches up a few periods, the others skip.
+
+    Under ``predicted`` the lab's clock is tied to the numerical site's schedule, so a skipped
+    tick skips a target.  A short overrun is caught up, its steps run back to back (the
+    emulated actuator steps on each SYNC).  A longer one skips: catching up would need the
+    loop to run faster than its rate, which over CAN on two cores it cannot for long (the
+    lab stayed hundreds of milliseconds behind); the controller steps through the skipped
+    targets instead (:meth:`rths.sites.local.LocalSite.bridge`).
+    """
+    if policy.name != "predicted":
+        return {}
+    return {"catch_up": True, "catch_up_limit": math.ceil(CATCH_UP_S / period)}
 
 
 def _await_exit(commands: Inbox, decode: Decoder, timeout: float = 10.0) -> None:

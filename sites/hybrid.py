@@ -165,6 +165,9 @@ class Periodic:
         After an overrun, run the steps gone back to back until the clock is caught up instead
         of skipping their ticks (a numerical site that feeds a lab's playout buffer must not
         drift behind it; an actuator loop must never burst, the default).
+    catch_up_limit : int, optional
+        With ``catch_up``: catch up at most this many periods; an overrun longer than that skips
+        its ticks as without ``catch_up`` (default: no limit).
     start_at : float, optional
         Wall-clock time (``time.time()``) of the first tick, instead of ``lead`` after
         :meth:`start`: two sites that agreed on it run their clocks in step (the ``predicted``
@@ -173,7 +176,7 @@ class Periodic:
 
     def __init__(self, period: float, *, spin: float | None = None, late: float | None = None,
                  margin: float = 50e-6, lead: float = 0.01, freeze_gc: bool = True, catch_up: bool = False,
-                 start_at: float | None = None) -> None:
+                 start_at: float | None = None, catch_up_limit: int | None = None) -> None:
         if not (math.isfinite(period) and period > 0):
             raise ValueError(f"period must be a positive step in seconds, got {period!r}")
         self.period = float(period)
@@ -185,6 +188,7 @@ class Periodic:
         self.lead = float(lead)
         self.freeze_gc = freeze_gc
         self.catch_up = bool(catch_up)
+        self.catch_up_limit = math.inf if catch_up_limit is None else int(catch_up_limit)
         self.start_at = start_at
         self.tick = 0.0
         self.skipped = 0
@@ -211,7 +215,8 @@ class Periodic:
         else:
             self.tick += period
         behind = clock() - self.tick
-        if behind > self.late and not self.catch_up:  # overrun: skip the ticks already gone, count them
+        if behind > self.late and (not self.catch_up or behind > self.catch_up_limit * period):
+            # overrun: skip the ticks already gone, count them
             lost = int(behind // period) + 1
             self.tick += lost * period
             self.skipped += lost
@@ -233,8 +238,16 @@ class Periodic:
         return time.time() + (self.tick - time.monotonic())
 
     def deadline(self) -> float:
-        """When this step's measurement must be in: just before the next tick."""
-        return self.tick + self.period - self.margin
+        """When this step's measurement must be in: just before the next tick.
+
+        A clock catching up (ticks in the past) gives each measurement half a period from now
+        instead, so that the steps gone are measured, not read stale, and still catch up at
+        twice the pace or faster.
+        """
+        own = self.tick + self.period - self.margin
+        if self.catch_up:
+            return max(own, time.monotonic() + 0.5 * self.period)
+        return own
 
     def next_tick(self) -> float:
         """When the coming :meth:`wait` returns (before overrun handling)."""

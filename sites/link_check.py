@@ -54,14 +54,15 @@ def lab_margin(defn: TestDefinition, model_info: dict | None):
 
 def policy_parameters(defn: TestDefinition, stats) -> dict:
     """What the sites need to run ``defn.link.policy`` over a link with round trips ``stats``."""
+    from rths.analysis.stability import playout_delay_s
     from rths.sites.link_sim import continuous_pace
 
     link = defn.link
     out = {"name": link.policy, "extrapolate_s": link.extrapolate_ms * 1e-3, "hold_s": link.hold_ms * 1e-3,
            "extrapolation_limit": link.extrapolation_limit, "max_hold_s": link.max_hold_s}
     if link.policy == "predicted":
-        # the lab runs each trial a fixed delay after it was sent: the one-way p99 plus a margin
-        playout = 0.5 * stats.p99_s + link.playout_margin_ms * 1e-3
+        # the lab runs each trial a fixed delay after it was sent: a bound of the uplink's p99
+        playout = playout_delay_s(stats, link.playout_margin_ms * 1e-3)
         out["playout_s"] = math.ceil(playout / defn.dt) * defn.dt
     if link.policy == "continuous" or defn.ratio > 1:
         out["name"] = "continuous"

@@ -107,6 +107,22 @@ class LocalSite:
             self._send(k + 1)     # the next command leaves now, before the next tick
         return xm, fm
 
+    def bridge(self, targets) -> None:
+        """Step the controller through targets the setup never executes (ticks the lab lost).
+
+        ``targets``: ``(xd, vd, ad)`` of each lost step, in order.  The commands are discarded,
+        the measurement stays the last one: the controller's memory of the target (the
+        model-based feedforward's differences, a lead filter) then sees a continuous trajectory
+        at the next executed step instead of a jump of several steps, which it would amplify
+        into a servo-valve spike.
+        """
+        ctrl = self.controller
+        for xd, vd, ad in targets:
+            if self._wants:
+                ctrl.step(xd, self._xm, self._fm, vd, ad)
+            else:
+                ctrl.step(xd, self._xm, self._fm)
+
     def close(self) -> None:
         self.setup.close()
 

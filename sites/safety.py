@@ -191,6 +191,11 @@ class SafetySupervisor:
     def close(self) -> None:
         self.local.close()
 
+    def bridge(self, targets) -> None:
+        """:meth:`rths.sites.local.LocalSite.bridge` (nothing once tripped)."""
+        if not self.tripped:
+            self.local.bridge(targets)
+
     # ------------------------------------------------------------------ the step
     def reset(self, period: float = 0.0) -> None:
         """Reset the site, the indicator and the trip; arm the device watchdog for the test."""

@@ -230,3 +230,27 @@ def test_bad_inputs_are_named():
         partition_margin(sdof(1, 1, 1), np.ones((1, 2)), ideal_lab(1.0))
     with pytest.raises(ValueError, match="w_range"):
         critical_delay(lambda s: s, w_range=(10.0, 1.0))
+
+
+@pytest.mark.parametrize("mode", ["normal", "two-mode"])
+def test_the_playout_delay_bounds_the_uplink_p99_from_round_trips(mode):
+    from rths.analysis.stability import link_stats, playout_delay_s
+
+    rng = np.random.default_rng(7)
+    n = 20000
+    if mode == "normal":   # 30 +/- 7 ms each way, independent
+        up, down = (np.clip(rng.normal(0.030, 0.007, n), 0.005, None) for _ in range(2))
+    else:                  # a route that switches: 60 ms, or 80 ms one time in five
+        up, down = (0.060 + 0.020 * (rng.random(n) < 0.2) + rng.normal(0, 0.002, n) for _ in range(2))
+    stats = link_stats(up + down)
+    true_p99 = np.quantile(up, 0.99)
+    assert playout_delay_s(stats, 0.0) >= true_p99
+    if mode == "normal":   # half the round trip's p99 averages the two directions' jitter away
+        assert 0.5 * stats.p99_s < true_p99
+
+
+def test_the_playout_delay_of_a_link_without_jitter_is_half_its_round_trip():
+    from rths.analysis.stability import link_stats, playout_delay_s
+
+    stats = link_stats(np.full(100, 0.020))
+    assert playout_delay_s(stats, 0.002) == pytest.approx(0.012)

@@ -16,7 +16,7 @@ rate_hz = 1024
 duration_s = {duration}
 
 [controller]
-name = "pi-lead"
+name = "{controller}"
 
 [experimental]
 setup = "emulated"
@@ -26,9 +26,9 @@ probes = 50
 """
 
 
-def _run(tmp_path, name, duration, *flags):
+def _run(tmp_path, name, duration, *flags, controller="pi-lead"):
     path = tmp_path / f"{name}.toml"
-    path.write_text(TEST.format(name=name, duration=duration))
+    path.write_text(TEST.format(name=name, duration=duration, controller=controller))
     out = tmp_path / f"{name}.json"
     code = main(["run", str(path), "--runs-dir", str(tmp_path / "runs"), "--json", str(out), "--quiet", *flags])
     return code, json.loads(out.read_text())
@@ -56,3 +56,26 @@ def test_continuous_testing_completes_over_the_same_link(tmp_path):
     # the first half second barely moves the actuator (J2 is the sensor noise there); the
     # structure's response, which is what the pace must keep, follows the reference
     assert summary["criteria"]["J4"] < 10.0
+
+
+def test_predicted_completes_in_real_time_over_the_same_link(tmp_path):
+    code, summary = _run(tmp_path, "predicted", 4, "--wan-delay-ms", "20", "--wan-jitter-ms", "2",
+                         "--policy", "predicted", controller="model-based-fffb")
+    assert code == 0 and summary["state"] == "completed", summary["reason"]
+    loop = summary["loop"]
+    assert loop["policy"] == "predicted" and loop["steps"] == 4096
+    assert loop["slowdown"] is None     # real time: the lab's clock never waited on the link
+    # the jitter buffer's playout bounds the uplink (the 10 ms one-way mean and its jitter), so
+    # hardly a target is late at the lab, and the Smith model predicts the measured force
+    assert loop["late_data"]["playout_ms"] > 12.0
+    assert loop["predicted_steps"] < 0.02 * loop["steps"]
+    assert loop["smith_model_error"] < 0.1
+    assert summary["criteria"]["J4"] < 10.0
+
+
+def test_predicted_identifies_the_lab_for_a_controller_without_a_model(tmp_path):
+    # PI + lead needs no model, the Smith predictor does: the lab identifies its transfer system
+    code, summary = _run(tmp_path, "predicted-pi", 1, "--wan-delay-ms", "20", "--policy", "predicted")
+    assert code == 0 and summary["state"] == "completed", summary["reason"]
+    # a model ran (the first second barely moves: its force is mostly sensor noise)
+    assert 0.0 < summary["loop"]["smith_model_error"] < 0.5
