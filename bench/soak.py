@@ -3,9 +3,14 @@
 ``rths run`` of vRTHS case 1 (``model-based-fffb``, the emulator behind ``udp:`` CAN, three
 processes over zenoh on 127.0.0.1, the lab's clock at 1024 Hz) for ``--minutes``, the ground motion
 the built-in El Centro x0.4 repeated with 5 s of rest between repetitions.  The fault a test
-rides through (``spike:link``: the link stalls beyond a step; every other scenario of
-``bench/fault_matrix.py`` ends the test, as it must) is injected at seeded random times at least
-``--spacing`` s apart.  Measured in the same run:
+rides through (``spike:link``: the link stalls beyond a step, ``--spike-ms`` long; every other
+scenario of ``bench/fault_matrix.py`` ends the test, as it must) is injected at seeded random
+times at least ``--spacing`` s apart.  The stall must stay below what the partition survives:
+its critical round-trip delay is about 14 ms, and a 50 ms stall (``rths run``'s default spike)
+voided the 30-minute attempt of an earlier stop at its second spike; 20 ms stalls the lab's
+targets past their extrapolation (10 ms), so that each one is seen, and is ridden through.
+``--setup emulated`` runs the plant in the experimental site's process instead of the CAN
+emulator.  Measured in the same run:
 
 - the resident memory (RSS) of every site process every 2 s, and its growth from the first to the
   last tenth of the run (goal: flat, under 10 %);
@@ -13,7 +18,7 @@ rides through (``spike:link``: the link stalls beyond a step; every other scenar
 - that every fault was seen: injected without error, and the lab's late-data monitor going past
   extrapolation (to holding) within a second of it, in test time (``lab_held_after_ms``).
 
-    python bench/soak.py [--minutes 30] [--seed 0] [--spacing 60]
+    python bench/soak.py [--minutes 30] [--seed 0] [--spacing 60] [--spike-ms 20] [--setup can|emulated]
 
 Prints the figures and writes ``bench/results/soak.json`` and ``soak_rss.png``.
 """
@@ -52,8 +57,9 @@ def long_record(minutes: float, path: Path) -> float:
     return float(a.size * dt)
 
 
-def schedule(minutes: float, spacing: float, seed: int, faults=FAULTS) -> list[str]:
-    """Seeded fault times, at least ``spacing`` apart, none in the first or last minute."""
+def schedule(minutes: float, spacing: float, seed: int, faults=FAULTS, spike_ms: float | None = None) -> list[str]:
+    """Seeded fault times, at least ``spacing`` apart, none in the first or last minute
+    (``spike_ms``: the length of each link spike)."""
     if not faults:
         return []
     rng = np.random.default_rng(seed)
@@ -62,7 +68,8 @@ def schedule(minutes: float, spacing: float, seed: int, faults=FAULTS) -> list[s
         t += spacing * (1.0 + rng.random())
         if t >= end:
             return out
-        out.append(f"{faults[len(out) % len(faults)]}@{t:.1f}")
+        fault = faults[len(out) % len(faults)]
+        out.append(f"{fault}@{t:.1f}" + (f"/{spike_ms:g}ms" if spike_ms and fault == "spike:link" else ""))
 
 
 def rss_kb(pid: int) -> int | None:
@@ -170,6 +177,12 @@ def main(argv=None) -> int:
     ap.add_argument("--spacing", type=float, default=60.0, help="minimum seconds between faults")
     ap.add_argument("--faults", default=",".join(FAULTS),
                     help="comma-separated scenarios to inject ('' for none: memory and data only)")
+    ap.add_argument("--spike-ms", type=float, default=20.0, help="how long each spike:link stalls the link (ms)")
+    ap.add_argument("--setup", choices=("can", "emulated"), default="can",
+                    help="the CAN emulator's process behind udp: (default), or the plant in the lab's process")
+    ap.add_argument("--policy", choices=("realtime", "predicted"), default="realtime",
+                    help="predicted: the lab runs behind a jitter buffer and never waits on the relay "
+                         "(the Smith predictor bridges it at the numerical site)")
     ap.add_argument("--rate", type=float, default=1024.0, help="the numerical site's step rate (Hz)")
     ap.add_argument("--actuator-rate", type=float, default=1024.0,
                     help="the lab's loop rate (Hz), a multiple of --rate (multi-rate: the lab's "
@@ -190,8 +203,9 @@ def main(argv=None) -> int:
         test.write_text(f'[test]\nname = "soak"\nmode = "realtime"\nrate_hz = {args.rate:g}\n'
                         f'[record]\nname = "{tmp / "soak.csv"}"\nscale = 0.4\n'
                         '[controller]\nname = "model-based-fffb"\n[identification]\nduration_s = 20\n'
-                        f'[experimental]\nsetup = "can"\nbus = "udp:"\n{multi}')
-        faults = schedule(args.minutes, args.spacing, args.seed, [f for f in args.faults.split(",") if f])
+                        f'[experimental]\nsetup = "{args.setup}"\n' + ('bus = "udp:"\n' if args.setup == "can" else "")
+                        + multi)
+        faults = schedule(args.minutes, args.spacing, args.seed, [f for f in args.faults.split(",") if f], args.spike_ms)
         runs = tmp / "runs"
         runs.mkdir()
         stop, samples = threading.Event(), {}
@@ -201,6 +215,8 @@ def main(argv=None) -> int:
                "--json", str(tmp / "summary.json"), "--quiet"]
         for f in faults:
             cmd += ["--inject", f]
+        if args.policy != "realtime":
+            cmd += ["--policy", args.policy, "--wan-delay-ms", "0"]
         print(f"soak: {args.minutes:g} min of real time, {len(faults)} faults: {', '.join(faults)}",
               file=sys.stderr, flush=True)
         t0 = time.monotonic()
@@ -223,7 +239,7 @@ def main(argv=None) -> int:
                        for i in injections],
             "faults_injected_without_error": None if not injections else all(
                 i.get("error") is None and i.get("injected_at_s") is not None for i in injections),
-            "rate_hz": args.rate, "actuator_rate_hz": args.actuator_rate, "policy": summary["loop"].get("policy"),
+            "rate_hz": args.rate, "actuator_rate_hz": args.actuator_rate, "setup": args.setup, "spike_ms": args.spike_ms, "policy": summary["loop"].get("policy"),
             "slowdown": summary["loop"].get("slowdown"),
             "can": summary.get("can"), "late_data": summary["loop"].get("late_data"),
             "missed_cycles": summary["loop"].get("missed_cycles"), "criteria": summary["criteria"],

@@ -43,7 +43,7 @@ class LabLimits:
 
 
 #: predicted: the longest overrun of the lab's clock that is caught up rather than skipped (s)
-CATCH_UP_S = 0.01
+CATCH_UP_S = 0.5
 
 
 def emulator_config(defn: TestDefinition) -> dict:
@@ -280,14 +280,16 @@ def serve_experimental(defn: TestDefinition, *, listen: list[str], connect: list
 
 
 def _catch_up(policy, period: float) -> dict:
-    """The lab clock's overrun rule: ``predicted`` catches up a few periods, the others skip.
+    """The lab clock's overrun rule: ``predicted`` catches up, the others skip.
 
     Under ``predicted`` the lab's clock is tied to the numerical site's schedule, so a skipped
-    tick skips a target.  A short overrun is caught up, its steps run back to back (the
-    emulated actuator steps on each SYNC).  A longer one skips: catching up would need the
-    loop to run faster than its rate, which over CAN on two cores it cannot for long (the
-    lab stayed hundreds of milliseconds behind); the controller steps through the skipped
-    targets instead (:meth:`rths.sites.local.LocalSite.bridge`).
+    tick skips a target.  An overrun is caught up, its steps run back to back: the emulated
+    actuator steps on each SYNC, so the lab stays the system the Smith predictor's model
+    describes (skipping, even with the controller stepped through the lost targets, left the
+    actuator steps behind its targets: model errors of 17-24 %, and every run of the benchmark
+    void).  An overrun beyond :data:`CATCH_UP_S` skips; the controller then steps through the
+    skipped targets (:meth:`rths.sites.local.LocalSite.bridge`): a target jump of several steps
+    is what its feedforward would turn into a servo-valve spike.
     """
     if policy.name != "predicted":
         return {}

@@ -14,7 +14,7 @@ scenario            what is done, ``SECONDS`` after the test started running
 ``cut:link``        the link between the numerical and the experimental site is cut for
                     :data:`CUT_S` (connections reset), then restored
 ``spike:link``      the link stalls for :data:`SPIKE_S` (data held, then delivered: a delay spike
-                    beyond the step)
+                    beyond the step); ``spike:link@30/20ms`` (and ``cut:link@30/2s``) set how long
 ``can:drop``        the emulator host drops its TPDOs for :data:`DROP_S` (lost frames; SIGUSR1 to
                     the emulator process, :mod:`rths.sites.emulator_host`)
 ``can:corrupt``     a participant on the bus sends frames on the nodes' TPDO identifiers with wrong
@@ -80,6 +80,7 @@ class Injection:
 
     scenario: str
     at_s: float
+    duration_s: float | None = None   # cut:link, spike:link: how long (default CUT_S, SPIKE_S)
 
     @property
     def kind(self) -> str:
@@ -91,20 +92,43 @@ class Injection:
 
 
 def parse_injection(text: str) -> Injection:
-    """``SCENARIO@SECONDS`` (``kill:numerical@2.5``); :class:`UserError` names what is wrong."""
-    scenario, at, seconds = text.partition("@")
+    """``SCENARIO@SECONDS[/DURATION]`` (``kill:numerical@2.5``, ``spike:link@30/20ms``).
+
+    ``DURATION`` (``ms`` or ``s``) applies to the link's faults, ``cut:link`` and ``spike:link``
+    (defaults :data:`CUT_S`, :data:`SPIKE_S`).  A :class:`UserError` names what is wrong.
+    """
+    scenario, at, when = text.partition("@")
     scenario = scenario.strip()
     if scenario not in SCENARIOS:
         raise UserError(f"--inject {text}: unknown scenario {scenario!r}; choose one of: {', '.join(SCENARIOS)}")
     if not at:
         raise UserError(f"--inject {text}: give the time too, SCENARIO@SECONDS (e.g. {scenario}@2)")
+    seconds, slash, duration = when.partition("/")
     try:
         t = float(seconds)
     except ValueError:
         raise UserError(f"--inject {text}: {seconds!r} is not a number of seconds") from None
     if not (math.isfinite(t) and t >= 0):
         raise UserError(f"--inject {text}: give a time >= 0 seconds after the test starts running")
-    return Injection(scenario, t)
+    if not slash:
+        return Injection(scenario, t)
+    if scenario not in ("cut:link", "spike:link"):
+        raise UserError(f"--inject {text}: only cut:link and spike:link take a duration (/20ms); "
+                        f"{scenario} has none")
+    return Injection(scenario, t, _duration(text, duration))
+
+
+def _duration(text: str, value: str) -> float:
+    v = value.strip().lower()
+    scale = 1e-3 if v.endswith("ms") else 1.0
+    number = v[:-2] if v.endswith("ms") else v[:-1] if v.endswith("s") else v
+    try:
+        d = float(number) * scale
+    except ValueError:
+        d = math.nan
+    if not (math.isfinite(d) and d > 0):
+        raise UserError(f"--inject {text}: the duration {value!r} is not a positive time; write it as 20ms or 1.5s")
+    return d
 
 
 # ---------------------------------------------------------------------------------------------
@@ -329,11 +353,13 @@ class Injector:
             self.stopped.append(proc)
             return f"SIGSTOP to pid {proc.pid}"
         if kind == "cut":
-            self.relay.cut("reset", duration_s=CUT_S)
-            return f"link cut for {CUT_S:g} s, then restored"
+            d = inj.duration_s or CUT_S
+            self.relay.cut("reset", duration_s=d)
+            return f"link cut for {d:g} s, then restored"
         if kind == "spike":
-            self.relay.cut("stall", duration_s=SPIKE_S)
-            return f"link stalled {SPIKE_S * 1e3:g} ms"
+            d = inj.duration_s or SPIKE_S
+            self.relay.cut("stall", duration_s=d)
+            return f"link stalled {d * 1e3:g} ms"
         if kind == "diverge":
             self.coordinator.command("inject", scenario="diverge")
             return f"the experimental site's command delayed {DIVERGE_DELAY_S * 1e3:g} ms"

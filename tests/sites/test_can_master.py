@@ -308,3 +308,20 @@ def test_a_second_emulator_on_the_bus_is_refused_before_anything_starts(bus_url)
             open_can_setup(url)
     finally:
         stop_process(proc)
+
+
+def test_a_real_time_loop_that_pauses_after_its_command_keeps_its_heartbeats(bus_url):
+    """The predicted policy's lab sends its first set-point, then waits for the agreed start.  The
+    heartbeats that came meanwhile sit in the socket behind the echo of that set-point (udp:
+    hears itself); they must be read before the node is judged silent."""
+    with open_can_setup(bus_url("udp"), heartbeat_timeout=0.5) as setup:
+        setup.reset(1 / 1024)                        # real time: the master polls the bus
+        for _ in range(50):
+            setup.command(0.0)
+            setup.measure(time.monotonic() + 0.005)
+        setup.command(0.0)                           # the set-point, then the pause
+        time.sleep(1.2)                              # more than twice the heartbeat timeout
+        for _ in range(5):
+            setup.measure(time.monotonic() + 0.005)  # must not raise LinkSilentError
+            setup.command(0.0)
+        assert not setup.void

@@ -138,10 +138,17 @@ def test_safety_and_security_fields_are_checked():
 
 @pytest.mark.parametrize("text, message", [
     ("kill:numerical", "give the time too"), ("boom@1", "unknown scenario"), ("kill:numerical@x", "not a number"),
-    ("diverge@-1", ">= 0"), ("kill:wan@1", "unknown scenario")])
+    ("diverge@-1", ">= 0"), ("kill:wan@1", "unknown scenario"), ("kill:numerical@2/5ms", "only cut:link and spike:link"),
+    ("spike:link@2/fast", "not a positive time"), ("spike:link@2/-3ms", "not a positive time")])
 def test_bad_injections_are_one_line(text, message):
     with pytest.raises(UserError, match=message):
         parse_injection(text)
+
+
+def test_a_link_fault_takes_a_duration():
+    assert parse_injection("spike:link@30/20ms").duration_s == pytest.approx(0.020)
+    assert parse_injection("cut:link@30/1.5s").duration_s == pytest.approx(1.5)
+    assert parse_injection("spike:link@30").duration_s is None and parse_injection("spike:link@30").at_s == 30.0
 
 
 # ---------------------------------------------------------------------------------------------
