@@ -54,7 +54,7 @@ from scipy import optimize
 from rths.errors import UserError
 
 __all__ = [
-    "LabModel", "DelayMargin", "LinkStats", "PolicyAdvice", "PolicyRefused", "playout_delay_s",
+    "LabModel", "DelayMargin", "LinkStats", "PolicyAdvice", "PolicyRefused",
     "ideal_lab", "plant_lab", "sampled_lab",
     "interface_receptance", "hybrid_loop", "smith_loop",
     "critical_delay", "partition_margin", "vrths_margin", "discrete_critical_delay",

@@ -231,10 +231,10 @@ class ActorSite:
         clock.start()   # (a full collection first: tens of milliseconds on this heap)
         # the agreed start (predicted) is seconds away: wait for it here, before the first
         # set-point goes out, or the node's set-point watchdog (RPDO event timer) fires meanwhile
-        if buffer is not None and not self._sleep_until(clock.first_tick_unix() - 0.005):
+        rep.clock_t0_unix = clock.first_tick_unix()
+        if buffer is not None and not self._sleep_until(rep.clock_t0_unix - 0.005):
             rep.state, rep.reason = "aborted", self.stop_reason
             return
-        rep.clock_t0_unix = clock.first_tick_unix()
         history: list[tuple[float, float, float]] = []
         k = -1
         while k + 1 < n_steps:

@@ -92,9 +92,7 @@ class LocalSite:
             if aux is not None:
                 setup.auxiliary(aux)
         if not self._split:  # the physics is here: command and step at once
-            xd, vd, ad = self._trials.pop(k)
-            ctrl = self.controller
-            self._executed = u = ctrl.step(xd, self._xm, self._fm, vd, ad) if self._wants else ctrl.step(xd, self._xm, self._fm)
+            self._executed = u = self._controller_step(*self._trials.pop(k))
             self._xm, self._fm = xm, fm = setup.step(u)
             self._measured = k
             return xm, fm
@@ -116,25 +114,25 @@ class LocalSite:
         at the next executed step instead of a jump of several steps, which it would amplify
         into a servo-valve spike.
         """
-        ctrl = self.controller
         for xd, vd, ad in targets:
-            if self._wants:
-                ctrl.step(xd, self._xm, self._fm, vd, ad)
-            else:
-                ctrl.step(xd, self._xm, self._fm)
+            self._controller_step(xd, vd, ad)
 
     def close(self) -> None:
         self.setup.close()
 
     # ------------------------------------------------------------------ internals
+    def _controller_step(self, xd, vd, ad):
+        """The controller's command for target ``(xd, vd, ad)`` and the last measurement."""
+        if self._wants:
+            return self.controller.step(xd, self._xm, self._fm, vd, ad)
+        return self.controller.step(xd, self._xm, self._fm)
+
     def _send(self, k: int) -> None:
         """Controller step for step ``k`` (trial ``k``, the measurement at its start)."""
         try:
             xd, vd, ad = self._trials.pop(k)
         except KeyError:
             raise RuntimeError(f"step {k} was executed before its trial arrived (set_trial({k}, ...) first)") from None
-        ctrl = self.controller
-        u = ctrl.step(xd, self._xm, self._fm, vd, ad) if self._wants else ctrl.step(xd, self._xm, self._fm)
-        self._u = u
+        self._u = u = self._controller_step(xd, vd, ad)
         self._sent = k
         self.setup.command(u)
