@@ -65,10 +65,14 @@ def test_predicted_completes_in_real_time_over_the_same_link(tmp_path):
     loop = summary["loop"]
     assert loop["policy"] == "predicted" and loop["steps"] == 4096
     assert loop["slowdown"] is None     # real time: the lab's clock never waited on the link
-    # the jitter buffer's playout bounds the uplink (the 10 ms one-way mean and its jitter), so
-    # hardly a target is late at the lab, and the Smith model predicts the measured force
+    # the jitter buffer's playout bounds the uplink (the 10 ms one-way mean and its jitter) and
+    # releases on the agreed schedule, so late targets at the lab are rare episodes (measured:
+    # 14-17 in these 4 s; releasing by the send stamp instead, 502 episodes and 26 % of the
+    # steps); one stall of a process on a loaded machine (100 ms, measured) is one episode,
+    # however many steps it holds
     assert loop["late_data"]["playout_ms"] > 12.0
-    assert loop["predicted_steps"] < 0.02 * loop["steps"]
+    assert loop["late_data"]["late_episodes"] < 100
+    assert loop["predicted_steps"] < 0.1 * loop["steps"]
     assert loop["smith_model_error"] < 0.1
     assert summary["criteria"]["J4"] < 10.0
 
