@@ -51,6 +51,10 @@ def emulator_config(defn: TestDefinition) -> dict:
     from dataclasses import asdict
 
     ex = defn.experimental
+    if defn.mr_damper:   # the actuator's node and the damper's current-driver node
+        from rths.sites.experiments.mr_damper import lab_host_config
+
+        return lab_host_config(defn)
     if ex.emulator_config:
         from rths.sites.emulator_host import load_host_config
 
@@ -73,6 +77,10 @@ def build_setup(defn: TestDefinition, *, spawn_emulator: bool = False, emulator_
     test's own configuration), so ``J2_floor`` can be computed.
     """
     ex = defn.experimental
+    if ex.setup == "emulated" and defn.mr_damper:
+        from rths.sites.experiments.mr_damper import lab_setup
+
+        return lab_setup(defn)
     if ex.setup == "emulated":
         from rths.emulator.limits import Limits
         from rths.emulator.setup import benchmark_setup
@@ -86,8 +94,19 @@ def build_setup(defn: TestDefinition, *, spawn_emulator: bool = False, emulator_
                           emulator_stderr=emulator_stderr, spin=ex.emulator_spin_us * 1e-6)
 
 
-def check_experimental(defn: TestDefinition, lab: LabLimits = LabLimits()) -> list[str]:
-    """Why this lab refuses the test (empty: it accepts)."""
+def lab_limits(defn: TestDefinition) -> LabLimits:
+    """The limits of the lab the test's specimen is in: the benchmark's small actuator, or the
+    252 kN actuator of the MR damper lab."""
+    if defn.mr_damper:
+        from rths.sites.experiments.mr_damper import LAB_FORCE_N, LAB_STROKE_M, LAB_VELOCITY_MPS
+
+        return LabLimits(stroke_m=LAB_STROKE_M, velocity_mps=LAB_VELOCITY_MPS, force_N=LAB_FORCE_N)
+    return LabLimits()
+
+
+def check_experimental(defn: TestDefinition, lab: LabLimits | None = None) -> list[str]:
+    """Why this lab refuses the test (empty: it accepts); ``lab`` defaults to :func:`lab_limits`."""
+    lab = lab_limits(defn) if lab is None else lab
     ex, reasons = defn.experimental, []
     for name, unit in (("stroke_m", "m"), ("velocity_mps", "m/s"), ("force_N", "N")):
         asked, allowed = getattr(ex, name), getattr(lab, name)
@@ -129,11 +148,17 @@ def prepare_controller(defn: TestDefinition, setup, run_dir: Path | None = None,
             model = IdentifiedModel.load(path)
         else:
             idn = defn.identification
+            # an MR damper is identified at a constant current (the trial's auxiliary command)
+            current = (1.0 if idn.current_A is None else idn.current_A) if defn.mr_damper else None
             res = identify(setup, dt=defn.actuator_dt, signal_kind="blwn", amplitude=idn.amplitude_m,
                            band_hz=tuple(idn.band_hz), duration_s=idn.duration_s, orders=tuple(idn.orders),
-                           fit_band_hz=tuple(idn.fit_band_hz), seed=idn.seed, progress=bool(progress))
+                           fit_band_hz=tuple(idn.fit_band_hz), seed=idn.seed, progress=bool(progress),
+                           aux=None if current is None else [current])
             model = res.model
             model.meta["identified_at"] = "experimental site"
+            if current is not None:
+                model.meta["current_A"] = current
+                setup.auxiliary([0.0])   # the test starts with no current
             if run_dir is not None:
                 path = Path(run_dir) / "model.json"
                 model.save(path)
@@ -163,7 +188,7 @@ def supervise(defn: TestDefinition, local):
 
 
 def serve_experimental(defn: TestDefinition, *, listen: list[str], connect: list[str], run_dir: Path | None = None,
-                       lab: LabLimits = LabLimits(), spawn_emulator: bool = False, start_timeout: float = 60.0,
+                       lab: LabLimits | None = None, spawn_emulator: bool = False, start_timeout: float = 60.0,
                        idle_timeout: float = 3600.0) -> int:
     """``rths site experimental``: join the test, check the proposal, serve the numerical site.
 

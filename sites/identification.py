@@ -28,16 +28,19 @@ BENCHMARK_IDENTIFICATION = dict(signal_kind="blwn", amplitude=0.4e-3, band_hz=(0
                                 duration_s=40.0, orders=(0, 5), fit_band_hz=(0.25, 80.0))
 
 
-def run_excitation(setup, u, dt: float, *, progress: bool = False) -> tuple[np.ndarray, np.ndarray]:
+def run_excitation(setup, u, dt: float, *, progress: bool = False, aux=None) -> tuple[np.ndarray, np.ndarray]:
     """Drive an experimental setup with the command sequence ``u``; return measured ``xm, fm``.
 
     ``xm[k], fm[k]`` are the values at the end of the sample during which ``u[k]`` is held.  The
-    command goes straight to the setup (controller ``none``) in the hybrid loop.  Raises
+    command goes straight to the setup (controller ``none``) in the hybrid loop; ``aux``, if
+    given, is the auxiliary command of every step (an MR damper's constant current).  Raises
     ``ValueError`` if the setup becomes void (a limit was reached): lower the amplitude.
     """
     u = np.asarray(u, dtype=float)
     # one step more, to read the measurement at the end of the last sample
     numerical = PrescribedTrajectory(np.append(u, 0.0), dt)
+    if aux is not None:
+        numerical.aux = np.asarray(aux, dtype=float).reshape(-1)
     bar = callback = None
     if progress:
         from tqdm import tqdm
@@ -62,7 +65,7 @@ def identify(setup, *, dt: float, signal_kind: str = "blwn", amplitude: float = 
              band_hz: tuple[float, float] = (0.1, 100.0), duration_s: float = 40.0,
              orders: tuple[int, int] = (0, 5), fit_band_hz: tuple[float, float] | None = None,
              delay: bool = False, seed: int = 0, nperseg: int | None = None,
-             progress: bool = False) -> IdentificationResult:
+             progress: bool = False, aux=None) -> IdentificationResult:
     """Identify the transfer system behind ``setup`` (Phillips & Spencer 2011, §6.2).
 
     Parameters
@@ -77,9 +80,11 @@ def identify(setup, *, dt: float, signal_kind: str = "blwn", amplitude: float = 
         The fit (:func:`rths.controllers.identification.identify_from_record`).
     progress : bool
         Show a progress bar while the setup runs.
+    aux : sequence of float, optional
+        The auxiliary command held through the test (an MR damper's current, A).
     """
     u = excitation(signal_kind, amplitude, band_hz, duration_s, dt, seed)
-    xm, fm = run_excitation(setup, u, dt, progress=progress)
+    xm, fm = run_excitation(setup, u, dt, progress=progress, aux=aux)
     return identify_from_record(u, xm, fm, dt=dt, signal_kind=signal_kind, amplitude=amplitude,
                                 band_hz=band_hz, duration_s=duration_s, orders=orders,
                                 fit_band_hz=fit_band_hz, delay=delay, seed=seed, nperseg=nperseg)

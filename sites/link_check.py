@@ -48,6 +48,13 @@ def lab_margin(defn: TestDefinition, model_info: dict | None):
     controller = design_controller(c.name, dt, model=model, options=dict(c.options))
     plant = ModelPlant(model, dt) if model is not None else LinearTransferSystem(defn.plant(), dt)
     lab = sampled_lab(copy.deepcopy(controller), plant)
+    if defn.mr_damper:   # the building, the damper (as the identified specimen) in its first storey
+        import numpy as np
+
+        from rths.sites.experiments.mr_damper import building
+
+        s = building(defn.structure.damping or 0.02)
+        return partition_margin(s, np.eye(s.ndof)[:, :1], lab, dt=dt)
     bc = vrths_case(defn.structure.case)
     return partition_margin(bc.partition.numerical, bc.partition.Gamma, lab, dt=dt)
 

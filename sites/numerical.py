@@ -15,6 +15,7 @@ import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -37,6 +38,8 @@ class NumericalModel:
     substructure: NumericalSubstructure
     x_reference: np.ndarray | None     # (N, ndof) exact response of the whole structure
     description: str
+    #: the structure's own figures of a run (the MR damper building: peak drifts), added to the criteria
+    extra_criteria: Callable[[HybridResult], dict] | None = None
 
     @property
     def n_steps(self) -> int:
@@ -56,16 +59,37 @@ def load_ground_motion(defn: TestDefinition) -> np.ndarray:
     return ag
 
 
+def integrator_spec(defn: TestDefinition, M, C, K) -> tuple[str, dict]:
+    """``(name, params)`` of ``structure.integrator`` (default rk4), checked for the structure
+    ``M, C, K`` at the test's step (``UserError`` naming the field otherwise)."""
+    from rths.structures.integrators import INTEGRATORS, check_stability
+
+    spec = defn.structure.integrator or "rk4"
+    name, params = (spec, {}) if isinstance(spec, str) else (
+        spec.get("name"), {k: v for k, v in spec.items() if k != "name"})
+    if name not in INTEGRATORS:
+        raise UserError(f"structure.integrator: unknown {name!r}; choose one of: {', '.join(INTEGRATORS)}")
+    try:
+        check_stability(name, M, C, K, defn.dt, **params)
+    except ValueError as exc:
+        raise UserError(f"structure.integrator: {exc}") from None
+    return name, params
+
+
 def build_numerical(defn: TestDefinition) -> NumericalModel:
     """The numerical substructure a test definition describes (``UserError`` if it cannot be built)."""
     from rths.sites.vrths import reference_response
     from rths.structures.benchmark import vrths_case
-    from rths.structures.integrators import INTEGRATORS, make_integrator
+    from rths.structures.integrators import make_integrator
     from rths.structures.substructure import IntegratedSubstructure
 
+    st = defn.structure
+    if st.kind == "mr-damper-building":
+        from rths.sites.experiments.mr_damper import numerical_model
+
+        return numerical_model(defn)
     ag = load_ground_motion(defn)
     dt = defn.dt
-    st = defn.structure
     if st.kind == "opensees":
         from rths.structures.opensees import opensees_substructure
 
@@ -77,18 +101,8 @@ def build_numerical(defn: TestDefinition) -> NumericalModel:
         return NumericalModel(sub, x_ref, f"OpenSees model {st.opensees}, {ag.size} steps")
     bc = vrths_case(st.case)
     part = bc.partition
-    spec = st.integrator or "rk4"
-    name, params = (spec, {}) if isinstance(spec, str) else (
-        spec.get("name"), {k: v for k, v in spec.items() if k != "name"})
-    if name not in INTEGRATORS:
-        raise UserError(f"structure.integrator: unknown {name!r}; choose one of: {', '.join(INTEGRATORS)}")
     num = part.numerical
-    from rths.structures.integrators import check_stability
-
-    try:
-        check_stability(name, num.M, num.C, num.K, dt, **params)
-    except ValueError as exc:
-        raise UserError(f"structure.integrator: {exc}") from None
+    name, params = integrator_spec(defn, num.M, num.C, num.K)
     integ = make_integrator(name, num.M, num.C, num.K, dt, **params)
     load = np.outer(ag, -part.reference.M @ bc.iota)
     x_ref = reference_response(bc, defn.plant(), ag, dt)
@@ -112,8 +126,11 @@ def criteria(defn: TestDefinition, model: NumericalModel, run: HybridResult) -> 
         from rths.analysis.criteria import nrms, peak_error, tracking_delay
 
         e = run.xm - run.xd
-        return {"J1": 1e3 * tracking_delay(run.xd, run.xm, run.dt), "J2": nrms(e, run.xd),
-                "J3": peak_error(e, run.xd), "void": run.void}
+        out = {"J1": 1e3 * tracking_delay(run.xd, run.xm, run.dt), "J2": nrms(e, run.xd),
+               "J3": peak_error(e, run.xd), "void": run.void}
+        if model.extra_criteria is not None:
+            out.update(model.extra_criteria(run))
+        return out
     return run_criteria(run, model.x_reference, run.sensor_error)
 
 

@@ -60,6 +60,9 @@ class TestSection(_Section):
 
     name: str = "vrths-case1"
     mode: Literal["realtime", "lockstep"] = "realtime"
+    # the seed's experiments run in one process unless they ask for the distributed sites
+    # (rths.sites.experiments); every other test runs through them
+    sites: Literal["distributed"] = "distributed"
     rate_hz: float = Field(1024.0, gt=0)
     duration_s: Optional[float] = Field(None, gt=0, description="keep the first S seconds of the record")
 
@@ -79,10 +82,12 @@ class TestSection(_Section):
 
 
 class StructureSection(_Section):
-    """``[structure]``: the numerical substructure (a vRTHS benchmark case, or an OpenSees model)."""
+    """``[structure]``: the numerical substructure (a vRTHS benchmark case, an OpenSees model, or
+    the three-storey building of the MR damper test, :mod:`rths.sites.experiments.mr_damper`)."""
 
-    kind: Literal["vrths", "opensees"] = "vrths"
+    kind: Literal["vrths", "opensees", "mr-damper-building"] = "vrths"
     case: int = Field(1, ge=1, le=4)
+    damping: Optional[float] = Field(None, gt=0, lt=1, description="mr-damper-building: modal damping ratio (0.02)")
     integrator: Optional[str | dict] = Field(None, description='default "rk4" (vrths); the script\'s own (opensees)')
     # an OpenSees model (rths.structures.opensees): the script and the interface DOFs
     opensees: Optional[str] = None
@@ -98,6 +103,8 @@ class StructureSection(_Section):
             self.kind = "opensees"
         if self.kind == "opensees" and not self.opensees:
             raise ValueError('kind = "opensees" needs opensees = "model.py" (the openseespy script)')
+        if self.damping is not None and self.kind != "mr-damper-building":
+            raise ValueError('damping is the modal damping of kind = "mr-damper-building"; remove it')
         return self
 
 
@@ -148,6 +155,7 @@ class IdentificationSection(_Section):
     orders: tuple[int, int] = (0, 5)
     fit_band_hz: tuple[float, float] = (0.25, 80.0)
     seed: int = Field(12345, ge=0)
+    current_A: Optional[float] = Field(None, ge=0, description="an MR damper specimen: the current it runs at (1 A)")
 
     @model_validator(mode="after")
     def _bands(self) -> "IdentificationSection":
@@ -158,6 +166,22 @@ class IdentificationSection(_Section):
         if not 0 <= self.orders[0] < self.orders[1] <= 12:
             raise ValueError(f"orders: give [numerator, denominator] with 0 <= num < den <= 12, got {list(self.orders)}")
         return self
+
+
+class SpecimenSection(_Section):
+    """``[experimental] specimen``: a physical specimen beyond the benchmark's (the MR damper)."""
+
+    kind: Literal["mr_damper"] = "mr_damper"
+    params: Literal["large-scale"] = "large-scale"
+
+
+class DriverSection(_Section):
+    """``[experimental.driver]``: the MR damper's current driver (its own CAN node)."""
+
+    node_id: int = Field(2, ge=1, le=127)
+    time_constant: float = Field(0.025, gt=0, le=1, description="s, first-order current response")
+    rated_current: float = Field(2.5, gt=0, le=20, description="A, the driver's current limit")
+    setpoint_range: float = Field(5.0, gt=0, le=40, description="A, set-points beyond the rating over-drive")
 
 
 class ExperimentalSection(_Section):
@@ -182,6 +206,14 @@ class ExperimentalSection(_Section):
                            "tick, then spins (1e6: spin the whole period, for a machine with a core to spare)")
     emulator_spin_us: float = Field(400.0, ge=0, le=1e6, description="the emulator polls the bus this long "
                                     "either side of the SYNC it expects, and blocks otherwise")
+    specimen: Optional[SpecimenSection] = None
+    driver: Optional[DriverSection] = None
+
+    @model_validator(mode="after")
+    def _driver(self) -> "ExperimentalSection":
+        if self.driver is not None and self.specimen is None:
+            raise ValueError('driver: a current driver drives an MR damper; give specimen = {kind = "mr_damper"}')
+        return self
 
     @field_validator("bus")
     @classmethod
@@ -267,6 +299,21 @@ class SafetySection(_Section):
     device_watchdog_ms: Optional[float] = Field(None, ge=0, le=60000, description="0 leaves it off")
 
 
+class SemiActiveSection(_Section):
+    """``[semiactive]``: the MR damper's semi-active law, run in the numerical site; its current
+    set-point travels with every trial (:mod:`rths.controllers.semiactive`)."""
+
+    law: Literal["passive-off", "passive-on", "clipped-optimal"] = "clipped-optimal"
+    command_shaping: bool = Field(False, description="over-driving and back-driving (Jiang & Christenson 2012)")
+    q_drift: float = Field(1.0, gt=0, description="LQR weight on the storey drifts (10 mm) against the force (100 kN)")
+
+    @model_validator(mode="after")
+    def _shaping(self) -> "SemiActiveSection":
+        if self.command_shaping and self.law != "clipped-optimal":
+            raise ValueError('command_shaping applies to law = "clipped-optimal" only')
+        return self
+
+
 class SecuritySection(_Section):
     """``[security]``: mutual TLS and access control between the sites (:mod:`rths.bus.security`).
 
@@ -291,8 +338,27 @@ class TestDefinition(_Section):
     sites: SitesSection = Field(default_factory=SitesSection)
     safety: SafetySection = Field(default_factory=SafetySection)
     security: SecuritySection = Field(default_factory=SecuritySection)
+    semiactive: Optional[SemiActiveSection] = None
     #: the folder relative paths in the file are resolved against (not written back)
     base_dir: Optional[str] = Field(None, exclude=True)
+
+    @model_validator(mode="after")
+    def _mr_damper(self) -> "TestDefinition":
+        building = self.structure.kind == "mr-damper-building"
+        if building != (self.experimental.specimen is not None):
+            raise ValueError('structure.kind = "mr-damper-building" and experimental.specimen = {kind = "mr_damper"} '
+                             "go together (the building's first storey is the damper); give both or neither "
+                             "(see examples/mr_damper_sites.toml)")
+        if self.semiactive is not None and not building:
+            raise ValueError('semiactive: a semi-active law needs the MR damper test (structure.kind = "mr-damper-building")')
+        if self.identification.current_A is not None and not building:
+            raise ValueError("identification.current_A: the current of an MR damper specimen; remove it")
+        return self
+
+    @property
+    def mr_damper(self) -> bool:
+        """The MR damper test: the building in the numerical site, the damper in the lab."""
+        return self.structure.kind == "mr-damper-building"
 
     @model_validator(mode="after")
     def _rates(self) -> "TestDefinition":

@@ -4,9 +4,11 @@ multi-actuator control, shake-table acceleration tracking (one module each).
 ``rths run FILE.toml`` recognises a definition of one of them (:func:`experiment_kind`) and runs it
 with :func:`run_experiment`: in one process, in lockstep, with the emulated lab in process, or
 for the MR damper also behind CAN (``[experimental] setup = "can"``: the actuator's node and the
-damper's current-driver node in an ``rths emulator`` process).  The distributed sites do not
-serve these devices beyond the actuators yet.  Each has its benchmark command too (``rths benchmark mr-damper |
-shake-table | multi-actuator``).
+damper's current-driver node in an ``rths emulator`` process).  The MR damper test also runs
+through the distributed sites (``[test] sites = "distributed"``, ``examples/mr_damper_sites.toml``):
+the building and its semi-active law in the numerical site's process, the damper's current
+set-point carried over zenoh with every trial to the lab.  Each has its benchmark command too
+(``rths benchmark mr-damper | shake-table | multi-actuator``).
 """
 
 from __future__ import annotations
@@ -20,7 +22,10 @@ EXPERIMENTS = ("mr-damper", "shake-table", "multi-actuator")
 
 
 def experiment_kind(data: dict) -> str | None:
-    """Which experiment a parsed test definition describes, or None (an RTHS of ``rths run``)."""
+    """Which experiment a parsed test definition describes, or None (an RTHS of ``rths run``'s
+    distributed sites, which an experiment asks for with ``[test] sites = "distributed"``)."""
+    if (data.get("test") or {}).get("sites") == "distributed":
+        return None
     structure = data.get("structure") or {}
     specimen = (data.get("experimental") or {}).get("specimen") or {}
     if structure.get("kind") == "mr-damper-building":

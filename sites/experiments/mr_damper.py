@@ -83,6 +83,7 @@ __all__ = [
     "DAMPER_LIMITS", "run_numerical_reference", "force_tracking_trajectory", "FORCE_LAWS", "CSI_CURRENTS",
     "identify_damper_actuator_test", "normalised_peak_drift", "benchmark_command", "format_table",
     "damper_host_config", "open_damper_can_setup", "shaping_diagnostics", "weight_sweep",
+    "numerical_model", "lab_setup", "lab_host_config", "driver_of", "strategy_of",
 ]
 
 #: Loop rate of the MR damper experiments (Hz).
@@ -1193,6 +1194,110 @@ def benchmark_command(args) -> int:
 
 _LAW_STRATEGY = {"passive-off": "passive_off", "passive-on": "passive_on",
                  "clipped-optimal": "clipped_optimal"}
+
+
+# ---------------------------------------------------------------------------------------------
+# the MR damper test through the distributed sites (``[test] sites = "distributed"``)
+# ---------------------------------------------------------------------------------------------
+#: What the MR damper lab allows: the 252 kN actuator's stroke, velocity and force.
+LAB_STROKE_M, LAB_VELOCITY_MPS, LAB_FORCE_N = 0.15, 0.8, 2.52e5
+
+
+def driver_of(defn) -> CurrentDriver:
+    """The current driver a test definition describes (``[experimental.driver]``, or the
+    large-scale one)."""
+    d = defn.experimental.driver
+    if d is None:
+        return LARGE_SCALE_DRIVER
+    return CurrentDriver(time_constant=d.time_constant, rated_current=d.rated_current,
+                         setpoint_range=d.setpoint_range)
+
+
+def strategy_of(defn) -> str:
+    """The strategy name of the definition's ``[semiactive]`` law (clipped-optimal by default)."""
+    from rths.sites.test_definition import SemiActiveSection
+
+    semi = defn.semiactive or SemiActiveSection()
+    strategy = _LAW_STRATEGY[semi.law]
+    return strategy + "_shaped" if semi.command_shaping else strategy
+
+
+def numerical_model(defn):
+    """The numerical site of the distributed MR damper test (``rths site numerical``).
+
+    The building (:func:`building`) integrated at ``test.rate_hz``, the damper at its first storey;
+    with every trial the semi-active law (:class:`SemiActiveCommand`, from the building's
+    measurements and the measured damper force) gives the current set-point, which the hybrid loop
+    sends with the trial as its auxiliary command (``aux``) over zenoh.  The criteria add the peak
+    drifts and accelerations per storey, and the peak drifts over the uncontrolled building's.
+
+    Returns
+    -------
+    rths.sites.numerical.NumericalModel
+    """
+    from rths.sites.numerical import NumericalModel, integrator_spec, load_ground_motion
+    from rths.sites.test_definition import SemiActiveSection
+    from rths.structures.integrators import make_integrator
+
+    ag = load_ground_motion(defn)
+    dt = defn.dt
+    s = building(defn.structure.damping or 0.02)
+    name, params = integrator_spec(defn, s.M, s.C, s.K)
+    gamma = np.eye(s.ndof)[:, :1]
+    num = IntegratedSubstructure(make_integrator(name, s.M, s.C, s.K, dt, **params), _load(s, ag), gamma)
+    semi = defn.semiactive or SemiActiveSection()
+    strategy = strategy_of(defn)
+    law = make_law(strategy, dt, s, driver=driver_of(defn), lqg={"q_drift": semi.q_drift})
+    command = SemiActiveCommand(law, s, gamma[:, 0])
+    sub = AuxiliarySubstructure(num, command)
+    # the uncontrolled building under the same motion: what the peak drifts are judged against
+    uncontrolled = np.max(np.abs(np.diff(_uncontrolled_response(s, ag, dt, name, params), axis=1, prepend=0.0)),
+                          axis=0)
+
+    def building_criteria(run) -> dict:
+        m = run.steps
+        x = np.asarray(run.x_hybrid)[:m]
+        drift = np.max(np.abs(np.diff(x, axis=1, prepend=0.0)), axis=0)
+        accel = np.max(np.abs(np.array(command.accel[:m])), axis=0)
+        return {"strategy": strategy, "peak_drift_m": drift.tolist(), "peak_accel_mps2": accel.tolist(),
+                "uncontrolled_peak_drift_m": uncontrolled.tolist(),
+                "normalised_peak_drift": float(np.max(drift) / np.max(uncontrolled)),
+                "mean_current_command_A": float(np.mean(np.abs(sub.commands[:m]))) if m else 0.0}
+
+    return NumericalModel(sub, None, f"MR damper building (3 storeys), {strategy}, {name} at "
+                          f"{defn.test.rate_hz:g} Hz, {ag.size} steps", extra_criteria=building_criteria)
+
+
+def _uncontrolled_response(s: LinearStructure, ag: np.ndarray, dt: float, name: str, params: dict) -> np.ndarray:
+    """(N, 3) floor displacements of the building without the damper (the integrator of the test)."""
+    from rths.structures.integrators import make_integrator
+
+    gamma = np.eye(s.ndof)[:, :1]
+    num = IntegratedSubstructure(make_integrator(name, s.M, s.C, s.K, dt, **params), _load(s, ag), gamma)
+    xs = np.zeros((num.n_steps, s.ndof))
+    num.reset()
+    for k in range(num.n_steps):
+        xs[k] = num.response
+        if k + 1 < num.n_steps:
+            num.step(k + 1, 0.0)
+    return xs
+
+
+def lab_setup(defn):
+    """The emulated MR damper lab of a test definition (:func:`damper_setup` at its rates)."""
+    ex = defn.experimental
+    return damper_setup(defn.actuator_dt, ex.seed, noise=ex.noise, driver=driver_of(defn),
+                        limits=Limits(ex.stroke_m, ex.velocity_mps, ex.force_N))
+
+
+def lab_host_config(defn) -> dict:
+    """The emulator host configuration of the MR damper lab behind CAN (:func:`damper_host_config`)."""
+    ex = defn.experimental
+    node = (ex.nodes or [1])[0]
+    driver_node = ex.driver.node_id if ex.driver is not None else 2
+    return damper_host_config(1.0 / defn.actuator_dt, ex.seed, noise=ex.noise, driver=driver_of(defn),
+                              limits=Limits(ex.stroke_m, ex.velocity_mps, ex.force_N), node_id=node,
+                              driver_node=driver_node).model_dump()
 #: the fields :func:`run_definition` reads, per section (those of ``rths run``'s schema,
 #: :mod:`rths.sites.test_definition`, plus the MR damper's)
 DEFINITION_FIELDS = {
