@@ -1229,7 +1229,8 @@ def numerical_model(defn):
     with every trial the semi-active law (:class:`SemiActiveCommand`, from the building's
     measurements and the measured damper force) gives the current set-point, which the hybrid loop
     sends with the trial as its auxiliary command (``aux``) over zenoh.  The criteria add the peak
-    drifts and accelerations per storey, and the peak drifts over the uncontrolled building's.
+    drifts and accelerations per storey, the uncontrolled building's peak drifts under the same
+    motion, and the largest of the storeys' ratios to them (:func:`normalised_peak_drift`).
 
     Returns
     -------
@@ -1261,7 +1262,8 @@ def numerical_model(defn):
         accel = np.max(np.abs(np.array(command.accel[:m])), axis=0)
         return {"strategy": strategy, "peak_drift_m": drift.tolist(), "peak_accel_mps2": accel.tolist(),
                 "uncontrolled_peak_drift_m": uncontrolled.tolist(),
-                "normalised_peak_drift": float(np.max(drift) / np.max(uncontrolled)),
+                # the structural-control benchmarks' J1 (Ohtori et al. 2004), as normalised_peak_drift
+                "normalised_peak_drift": float(np.max(drift / uncontrolled)),
                 "mean_current_command_A": float(np.mean(np.abs(sub.commands[:m]))) if m else 0.0}
 
     return NumericalModel(sub, None, f"MR damper building (3 storeys), {strategy}, {name} at "

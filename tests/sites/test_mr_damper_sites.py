@@ -100,7 +100,9 @@ def test_lockstep_over_zenoh_equals_the_one_process_experiment(tmp_path, model):
     # the peak drifts are judged against the uncontrolled building under the same motion
     unc = mr.run_uncontrolled(_record(SECONDS))
     np.testing.assert_allclose(crit["uncontrolled_peak_drift_m"], unc.metrics["peak_drift_m"], rtol=1e-12)
-    assert crit["normalised_peak_drift"] == pytest.approx(max(crit["peak_drift_m"]) / max(unc.metrics["peak_drift_m"]))
+    entry = {"uncontrolled": unc.metrics, "clipped_optimal_shaped": local.metrics}
+    assert crit["normalised_peak_drift"] == pytest.approx(mr.normalised_peak_drift(entry, "clipped_optimal_shaped"),
+                                                          rel=1e-9)
     assert summary["actuators"] and (Path(summary["run_dir"]) / "numerical.mcap").is_file()
 
 
