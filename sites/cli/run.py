@@ -295,6 +295,10 @@ def _summary_text(summary: dict) -> str:
              + (f": {summary['reason']}" if summary.get("reason") else "")]
     if keys:
         lines.append("  " + "  ".join(f"{k} {fmt(crit.get(k))}" for k in keys) + "   (J1 ms, J2-J9 %)")
+    if isinstance(crit.get("peak_drift_m"), list):   # the MR damper building
+        drifts = ", ".join(f"{1e3 * d:.2f}" for d in crit["peak_drift_m"])
+        lines.append(f"  building ({crit.get('strategy')}): peak drifts {drifts} mm, normalised peak drift "
+                     f"{fmt(crit.get('normalised_peak_drift'))} (uncontrolled = 1)")
     lat = loop.get("latency_us") or {}
     lines.append(f"  steps {loop.get('steps', 0)}, late targets {loop.get('late_targets', 0)}, predicted "
                  f"{loop.get('predicted_steps', 0)}, missed cycles {loop.get('missed_cycles', 0)}, link round trip "
