@@ -579,30 +579,41 @@ def make_law(strategy: str, dt: float, structure: LinearStructure | None = None,
     raise ValueError(f"strategy {strategy!r}: choose one of {', '.join(STRATEGIES[1:])}")
 
 
-def _load(structure: LinearStructure, ag: np.ndarray) -> np.ndarray:
-    return np.outer(ag, -structure.M @ np.ones(structure.ndof))
-
-
-def run_uncontrolled(record, *, rate_hz: float = RATE_HZ, structure: LinearStructure | None = None,
-                     integrator: str = "rk4") -> SemiActiveResult:
-    """The building without the damper under ``record`` (scaled): a purely numerical simulation."""
+def _building_substructure(s: LinearStructure, ag: np.ndarray, dt: float, integrator: str = "rk4",
+                           **params) -> IntegratedSubstructure:
+    """The building as the numerical substructure: ground acceleration ``ag`` at step ``dt``, the
+    damper (the interface) at the first floor."""
     from rths.structures.integrators import make_integrator
 
-    s = structure if structure is not None else building()
-    dt = 1.0 / rate_hz
-    ag = record.resampled(rate_hz).accel
     gamma = np.eye(s.ndof)[:, :1]
-    num = IntegratedSubstructure(make_integrator(integrator, s.M, s.C, s.K, dt), _load(s, ag), gamma)
-    accel = _absolute_accelerations(s, gamma[:, 0])
+    load = np.outer(ag, -s.M @ np.ones(s.ndof))
+    return IntegratedSubstructure(make_integrator(integrator, s.M, s.C, s.K, dt, **params), load, gamma)
+
+
+def _uncontrolled_histories(s: LinearStructure, ag: np.ndarray, dt: float, integrator: str = "rk4",
+                            **params) -> tuple[np.ndarray, np.ndarray]:
+    """``(x, accel)``, each (N, ndof): floor displacements and absolute accelerations of the
+    building without the damper."""
+    num = _building_substructure(s, ag, dt, integrator, **params)
+    accel = _absolute_accelerations(s, num.gamma[:, 0])
     n = num.n_steps
     xs, acc = np.zeros((n, s.ndof)), np.zeros((n, s.ndof))
-    t0 = time.perf_counter()
     num.reset()
     for k in range(n):
         xs[k] = num.response
         acc[k] = accel(xs[k], num.integrator.v, 0.0)
         if k + 1 < n:
             num.step(k + 1, 0.0)
+    return xs, acc
+
+
+def run_uncontrolled(record, *, rate_hz: float = RATE_HZ, structure: LinearStructure | None = None,
+                     integrator: str = "rk4") -> SemiActiveResult:
+    """The building without the damper under ``record`` (scaled): a purely numerical simulation."""
+    s = structure if structure is not None else building()
+    dt = 1.0 / rate_hz
+    t0 = time.perf_counter()
+    xs, acc = _uncontrolled_histories(s, record.resampled(rate_hz).accel, dt, integrator)
     res = SemiActiveResult("uncontrolled", dt, xs, acc, wall_s=time.perf_counter() - t0)
     res.metrics = _metrics(res)
     return res
@@ -631,16 +642,12 @@ def run_building(record, strategy: str, *, rate_hz: float = RATE_HZ, controller=
     driver : CurrentDriver
         The damper's current driver (in the setup, and the model the command shaping uses).
     """
-    from rths.structures.integrators import make_integrator
-
     if strategy == "uncontrolled":
         return run_uncontrolled(record, rate_hz=rate_hz, structure=structure, integrator=integrator)
     s = structure if structure is not None else building()
     dt = 1.0 / rate_hz
     law = make_law(strategy, dt, s, driver=driver, lqg=lqg)
-    ag = record.resampled(rate_hz).accel
-    gamma = np.eye(s.ndof)[:, :1]
-    num = IntegratedSubstructure(make_integrator(integrator, s.M, s.C, s.K, dt), _load(s, ag), gamma)
+    num = _building_substructure(s, record.resampled(rate_hz).accel, dt, integrator)
     if controller is None:
         controller = design_actuator_controller("model-based-fffb", dt)
     site = MRDamperSite(controller, setup if setup is not None else damper_setup(dt, seed, driver=driver))
@@ -661,14 +668,10 @@ def run_numerical_reference(record, strategy: str, *, rate_hz: float = RATE_HZ,
     What the RTHS emulates: the same loop, law and timing with :class:`IdealDamperSite` in place of
     the actuator and its sensors.
     """
-    from rths.structures.integrators import make_integrator
-
     s = structure if structure is not None else building()
     dt = 1.0 / rate_hz
     law = make_law(strategy, dt, s, driver=driver, lqg=lqg)
-    ag = record.resampled(rate_hz).accel
-    gamma = np.eye(s.ndof)[:, :1]
-    num = IntegratedSubstructure(make_integrator(integrator, s.M, s.C, s.K, dt), _load(s, ag), gamma)
+    num = _building_substructure(s, record.resampled(rate_hz).accel, dt, integrator)
     site = IdealDamperSite(MRDamper(damper, driver, dt, substeps=2))
     res = run_semiactive_hybrid(num, site, law, s, strategy=strategy)
     res.metrics = _metrics(res)
@@ -1238,22 +1241,20 @@ def numerical_model(defn):
     """
     from rths.sites.numerical import NumericalModel, integrator_spec, load_ground_motion
     from rths.sites.test_definition import SemiActiveSection
-    from rths.structures.integrators import make_integrator
 
     ag = load_ground_motion(defn)
     dt = defn.dt
     s = building(defn.structure.damping or 0.02)
     name, params = integrator_spec(defn, s.M, s.C, s.K)
-    gamma = np.eye(s.ndof)[:, :1]
-    num = IntegratedSubstructure(make_integrator(name, s.M, s.C, s.K, dt, **params), _load(s, ag), gamma)
+    num = _building_substructure(s, ag, dt, name, **params)
     semi = defn.semiactive or SemiActiveSection()
     strategy = strategy_of(defn)
     law = make_law(strategy, dt, s, driver=driver_of(defn), lqg={"q_drift": semi.q_drift})
-    command = SemiActiveCommand(law, s, gamma[:, 0])
+    command = SemiActiveCommand(law, s, num.gamma[:, 0])
     sub = AuxiliarySubstructure(num, command)
     # the uncontrolled building under the same motion: what the peak drifts are judged against
-    uncontrolled = np.max(np.abs(np.diff(_uncontrolled_response(s, ag, dt, name, params), axis=1, prepend=0.0)),
-                          axis=0)
+    x_free, _ = _uncontrolled_histories(s, ag, dt, name, **params)
+    uncontrolled = np.max(np.abs(np.diff(x_free, axis=1, prepend=0.0)), axis=0)
 
     def building_criteria(run) -> dict:
         m = run.steps
@@ -1268,21 +1269,6 @@ def numerical_model(defn):
 
     return NumericalModel(sub, None, f"MR damper building (3 storeys), {strategy}, {name} at "
                           f"{defn.test.rate_hz:g} Hz, {ag.size} steps", extra_criteria=building_criteria)
-
-
-def _uncontrolled_response(s: LinearStructure, ag: np.ndarray, dt: float, name: str, params: dict) -> np.ndarray:
-    """(N, 3) floor displacements of the building without the damper (the integrator of the test)."""
-    from rths.structures.integrators import make_integrator
-
-    gamma = np.eye(s.ndof)[:, :1]
-    num = IntegratedSubstructure(make_integrator(name, s.M, s.C, s.K, dt, **params), _load(s, ag), gamma)
-    xs = np.zeros((num.n_steps, s.ndof))
-    num.reset()
-    for k in range(num.n_steps):
-        xs[k] = num.response
-        if k + 1 < num.n_steps:
-            num.step(k + 1, 0.0)
-    return xs
 
 
 def lab_setup(defn):
