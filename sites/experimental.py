@@ -149,7 +149,7 @@ def prepare_controller(defn: TestDefinition, setup, run_dir: Path | None = None,
         else:
             idn = defn.identification
             # an MR damper is identified at a constant current (the trial's auxiliary command)
-            current = (1.0 if idn.current_A is None else idn.current_A) if defn.mr_damper else None
+            current = idn.current_A
             res = identify(setup, dt=defn.actuator_dt, signal_kind="blwn", amplitude=idn.amplitude_m,
                            band_hz=tuple(idn.band_hz), duration_s=idn.duration_s, orders=tuple(idn.orders),
                            fit_band_hz=tuple(idn.fit_band_hz), seed=idn.seed, progress=bool(progress),

@@ -155,7 +155,8 @@ class IdentificationSection(_Section):
     orders: tuple[int, int] = (0, 5)
     fit_band_hz: tuple[float, float] = (0.25, 80.0)
     seed: int = Field(12345, ge=0)
-    current_A: Optional[float] = Field(None, ge=0, description="an MR damper specimen: the current it runs at (1 A)")
+    current_A: Optional[float] = Field(None, ge=0, description="an MR damper specimen: the current it runs at "
+                                       "(default 1 A)")
 
     @model_validator(mode="after")
     def _bands(self) -> "IdentificationSection":
@@ -353,6 +354,13 @@ class TestDefinition(_Section):
             raise ValueError('semiactive: a semi-active law needs the MR damper test (structure.kind = "mr-damper-building")')
         if self.identification.current_A is not None and not building:
             raise ValueError("identification.current_A: the current of an MR damper specimen; remove it")
+        if building:   # the damper test's defaults, written out (dump_toml shows what runs)
+            if self.identification.current_A is None:
+                self.identification.current_A = 1.0
+            if self.semiactive is None:
+                self.semiactive = SemiActiveSection()
+            if self.experimental.driver is None:
+                self.experimental.driver = DriverSection()
         return self
 
     @property

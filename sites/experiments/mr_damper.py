@@ -1207,20 +1207,16 @@ LAB_STROKE_M, LAB_VELOCITY_MPS, LAB_FORCE_N = 0.15, 0.8, 2.52e5
 
 
 def driver_of(defn) -> CurrentDriver:
-    """The current driver a test definition describes (``[experimental.driver]``, or the
-    large-scale one)."""
+    """The current driver a test definition describes (``[experimental.driver]``; its defaults
+    are the large-scale damper's driver)."""
     d = defn.experimental.driver
-    if d is None:
-        return LARGE_SCALE_DRIVER
     return CurrentDriver(time_constant=d.time_constant, rated_current=d.rated_current,
                          setpoint_range=d.setpoint_range)
 
 
 def strategy_of(defn) -> str:
     """The strategy name of the definition's ``[semiactive]`` law (clipped-optimal by default)."""
-    from rths.sites.test_definition import SemiActiveSection
-
-    semi = defn.semiactive or SemiActiveSection()
+    semi = defn.semiactive
     strategy = _LAW_STRATEGY[semi.law]
     return strategy + "_shaped" if semi.command_shaping else strategy
 
@@ -1240,16 +1236,14 @@ def numerical_model(defn):
     rths.sites.numerical.NumericalModel
     """
     from rths.sites.numerical import NumericalModel, integrator_spec, load_ground_motion
-    from rths.sites.test_definition import SemiActiveSection
 
     ag = load_ground_motion(defn)
     dt = defn.dt
     s = building(defn.structure.damping or 0.02)
     name, params = integrator_spec(defn, s.M, s.C, s.K)
     num = _building_substructure(s, ag, dt, name, **params)
-    semi = defn.semiactive or SemiActiveSection()
     strategy = strategy_of(defn)
-    law = make_law(strategy, dt, s, driver=driver_of(defn), lqg={"q_drift": semi.q_drift})
+    law = make_law(strategy, dt, s, driver=driver_of(defn), lqg={"q_drift": defn.semiactive.q_drift})
     command = SemiActiveCommand(law, s, num.gamma[:, 0])
     sub = AuxiliarySubstructure(num, command)
     # the uncontrolled building under the same motion: what the peak drifts are judged against
@@ -1282,10 +1276,9 @@ def lab_host_config(defn) -> dict:
     """The emulator host configuration of the MR damper lab behind CAN (:func:`damper_host_config`)."""
     ex = defn.experimental
     node = (ex.nodes or [1])[0]
-    driver_node = ex.driver.node_id if ex.driver is not None else 2
     return damper_host_config(1.0 / defn.actuator_dt, ex.seed, noise=ex.noise, driver=driver_of(defn),
                               limits=Limits(ex.stroke_m, ex.velocity_mps, ex.force_N), node_id=node,
-                              driver_node=driver_node).model_dump()
+                              driver_node=ex.driver.node_id).model_dump()
 #: the fields :func:`run_definition` reads, per section (those of ``rths run``'s schema,
 #: :mod:`rths.sites.test_definition`, plus the MR damper's)
 DEFINITION_FIELDS = {
