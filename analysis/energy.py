@@ -38,7 +38,20 @@ filled (over part of a cycle the ratio means nothing).  The default threshold
 0.2 (a pure delay of 7.3 degrees of phase at the dominant frequency) lies below the critical
 value of every case of the virtual RTHS benchmark (0.31 for cases 3 and 4, 0.51 for case 1) and
 above what the benchmark's sample PI + lead controller reaches (0.07-0.10 over El Centro x0.4);
-for another structure use ``threshold = 0.5 * critical_loss_factor(...)``.  The window must hold
+for another structure use ``threshold = 0.5 * critical_loss_factor(...)``.
+
+A dissipative specimen (a damper, ``f = c v``) stores no strain energy, and the rule above does
+not apply to it.  A delay ``tau`` on it creates ``pi c omega X^2 (1 - cos omega tau)`` per cycle
+against the ``pi c omega X^2`` it dissipates, so ``eta = 1 - cos(omega tau)``, and the
+numerical substructure receives ``(eta - 1)`` times the specimen's work.  The structure keeps
+losing energy to the specimen up to ``eta = 1`` (90 degrees of phase), so the critical loss
+factor of a damper is 1 or more (more with the structure's own damping).  Half of it,
+:data:`DISSIPATIVE_THRESHOLD` = 0.5, is the MR damper test's default.  The benchmark's 0.2 stopped
+three of four real-time runs of that test over El Centro (``bench/mr_damper_sites.py``) that
+were tracking well: in the runs that completed, sensor noise and late targets alone took the
+loss factor to 0.10-0.16.
+
+The window must hold
 at least one period of the dominant mode, so that ``eta`` is a cycle average; a shorter one reacts
 sooner.  The default 0.5 s holds 1.6-1.8 periods of the benchmark's first mode (3.2-3.6 Hz): on
 the benchmark made unstable on purpose it fired 0.57-3.6 s before the stroke limit (0.30-3.4 s
@@ -77,10 +90,13 @@ __all__ = [
     "pure_delay_energy_per_cycle",
     "pure_delay_loss_factor",
     "critical_loss_factor",
+    "DISSIPATIVE_THRESHOLD",
 ]
 
 #: default threshold on the interface loss factor (see the module docstring)
 DEFAULT_THRESHOLD = 0.2
+#: threshold for a dissipative specimen (a damper): half its critical loss factor, 1
+DISSIPATIVE_THRESHOLD = 0.5
 #: default sliding window (s)
 DEFAULT_WINDOW = 0.5
 #: default floor on the window's created energy (J) before the indicator may fire

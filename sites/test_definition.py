@@ -361,6 +361,10 @@ class TestDefinition(_Section):
                 self.semiactive = SemiActiveSection()
             if self.experimental.driver is None:
                 self.experimental.driver = DriverSection()
+            if "energy_threshold" not in self.safety.model_fields_set:   # a damper's (rths.analysis.energy)
+                from rths.analysis.energy import DISSIPATIVE_THRESHOLD
+
+                self.safety.energy_threshold = DISSIPATIVE_THRESHOLD
         return self
 
     @property

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from rths.analysis.energy import (EnergyIndicator, critical_loss_factor, interface_energy,
+from rths.analysis.energy import (DISSIPATIVE_THRESHOLD, EnergyIndicator, critical_loss_factor, interface_energy,
                                   pure_delay_energy_per_cycle, pure_delay_loss_factor)
 
 DT = 1 / 4096
@@ -62,6 +62,27 @@ def test_a_delayed_damper_creates_pi_c_w_x2_one_minus_cos_wt_per_cycle():
     per_cycle = np.diff(rec, axis=0)
     np.testing.assert_allclose(per_cycle[:, 1], math.pi * c * w * amp**2, rtol=1e-4)  # dissipated
     np.testing.assert_allclose(per_cycle[:, 2], math.pi * c * w * amp**2 * (1 - math.cos(w * tau)), rtol=1e-4)
+
+
+@pytest.mark.parametrize("phase_deg", [30.0, 55.0, 65.0, 89.0, 91.0, 120.0])
+def test_a_delayed_damper_turns_the_structure_unstable_at_a_loss_factor_of_one(phase_deg):
+    """For a damper ``eta = 1 - cos(w tau)`` and the numerical substructure receives
+    ``-pi c w X^2 cos(w tau)`` per cycle: it loses energy to the specimen below 90 degrees of
+    phase (eta < 1) and gains it beyond, so a damper's critical loss factor is 1 and the
+    threshold of half of it, 0.5, is 60 degrees."""
+    freq, c, amp = 2.0, 2e4, 2e-3
+    w = 2 * math.pi * freq
+    tau = math.radians(phase_deg) / w
+    per, xd, xm, fm = _delayed_sine(freq, tau, amp, cycles=4, c_spec=c)
+    ind = EnergyIndicator(DT, window=per * DT, threshold=10.0)
+    rec = _feed(ind, xd, xm, fm, every=per)
+    per_cycle = np.diff(rec, axis=0)
+    eta = 1 - math.cos(w * tau)
+    assert rec[-1, 3] == pytest.approx(eta, rel=1e-3)
+    np.testing.assert_allclose(per_cycle[:, 0], -math.pi * c * w * amp**2 * math.cos(w * tau),
+                               rtol=1e-3, atol=1e-6 * c * w * amp**2)
+    assert (per_cycle[:, 0] > 0).all() == (phase_deg > 90.0) and (rec[-1, 3] > 1.0) == (phase_deg > 90.0)
+    assert (rec[-1, 3] > DISSIPATIVE_THRESHOLD) == (phase_deg > 60.0)
 
 
 def test_offline_energies_equal_the_streamed_ones():

@@ -62,6 +62,15 @@ def test_the_example_is_a_distributed_test_and_the_one_process_examples_stay_so(
     assert experiment_kind(tomllib.loads(one.read_text())) == "mr-damper"
 
 
+def test_the_damper_test_defaults_to_a_dissipative_specimen_s_energy_threshold():
+    from rths.analysis.energy import DEFAULT_THRESHOLD, DISSIPATIVE_THRESHOLD
+
+    damper = {"structure": {"kind": "mr-damper-building"}, "experimental": {"specimen": {"kind": "mr_damper"}}}
+    assert parse_test(damper).safety.energy_threshold == DISSIPATIVE_THRESHOLD == 0.5
+    assert parse_test({**damper, "safety": {"energy_threshold": 0.3}}).safety.energy_threshold == 0.3
+    assert parse_test({}).safety.energy_threshold == DEFAULT_THRESHOLD == 0.2
+
+
 @pytest.mark.parametrize("change, field", [
     ({"experimental": {"setup": "emulated", "specimen": {"kind": "mr_damper"}}}, "go together"),
     ({"structure": {"kind": "mr-damper-building"}}, "go together"),
