@@ -102,6 +102,17 @@ def driver_sweep(records, record_dir, scale: float, taus, out: Path) -> int:
     return 0
 
 
+def benchmark_records(names: str, record_dir: str, script: str) -> list[str] | None:
+    """The records of ``--records`` (comma-separated), or None after saying which are missing."""
+    records = [r for r in names.split(",") if r]
+    missing = [r for r in records if not (Path(record_dir) / f"{r}.csv").is_file()]
+    if missing:
+        print(f"{script}: the benchmark's records {missing} are not in {record_dir}; "
+              f"give --record-dir with elcentro.csv and kobe.csv", file=sys.stderr)
+        return None
+    return records
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--record-dir", default=str(DEFAULT_DIR))
@@ -115,11 +126,8 @@ def main(argv=None) -> int:
                     help="only compare clipped-optimal with and without shaping for these driver time "
                          "constants (s, comma-separated); writes mr_damper_driver_sweep.json")
     args = ap.parse_args(argv)
-    records = [r for r in args.records.split(",") if r]
-    missing = [r for r in records if not (Path(args.record_dir) / f"{r}.csv").is_file()]
-    if missing:
-        print(f"bench/mr_damper.py: the benchmark's records {missing} are not in {args.record_dir}; "
-              f"give --record-dir with elcentro.csv and kobe.csv", file=sys.stderr)
+    records = benchmark_records(args.records, args.record_dir, "bench/mr_damper.py")
+    if records is None:
         return 2
     if args.driver_sweep:
         taus = [float(t) for t in args.driver_sweep.split(",") if t]

@@ -29,11 +29,11 @@ from pathlib import Path
 
 import numpy as np
 
+from mr_damper import DEFAULT_DIR, benchmark_records   # bench/mr_damper.py, beside this script
 from rths.sites.experiments import mr_damper as mr
 
 HERE = Path(__file__).resolve().parent
 EXAMPLE = HERE.parent / "examples" / "mr_damper_sites.toml"
-DEFAULT_DIR = Path("/work/shared/data/vrths-benchmark")
 LAWS = {"clipped_optimal": False, "clipped_optimal_shaped": True}   # strategy: command shaping
 
 
@@ -106,11 +106,8 @@ def main(argv=None) -> int:
     ap.add_argument("--records", default="elcentro,kobe")
     ap.add_argument("--out", default=str(HERE / "results" / "mr_damper_sites.json"))
     args = ap.parse_args(argv)
-    records = [r for r in args.records.split(",") if r]
-    missing = [r for r in records if not (Path(args.record_dir) / f"{r}.csv").is_file()]
-    if missing:
-        print(f"bench/mr_damper_sites.py: the benchmark's records {missing} are not in {args.record_dir}; "
-              f"give --record-dir with elcentro.csv and kobe.csv", file=sys.stderr)
+    records = benchmark_records(args.records, args.record_dir, "bench/mr_damper_sites.py")
+    if records is None:
         return 2
     controller = mr.design_actuator_controller("model-based-fffb", 1.0 / mr.RATE_HZ)
     result: dict = {"date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "cpus": os.cpu_count(),
