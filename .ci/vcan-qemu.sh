@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Runs COMMAND inside a qemu guest whose kernel has SocketCAN, with vcan0 up.
 #
-#   .ci/vcan-qemu.sh [--timeout S] [--mem MB] [--smp N] [--cpu MODEL] -- COMMAND...
+#   .ci/vcan-qemu.sh [--timeout S] [--boot-timeout S] [--mem MB] [--smp N] [--cpu MODEL] -- COMMAND...
 #
 # The guest boots the installed Debian kernel (.ci/install-deps.sh installs it) with a small
 # busybox initramfs (cached under ~/.cache/rths-vcan or $RTHS_VCAN_CACHE), sees the host's / over
@@ -9,24 +9,28 @@
 # VIRTUAL_ENV, HOME, LANG, PYTHONPATH and CI (TMPDIR is a tmpfs of the guest; TERM=dumb,
 # NO_COLOR=1 unless PY_COLORS/FORCE_COLOR are set). The guest's console is this script's stdout;
 # its exit status is COMMAND's. Status 124: the guest did not finish within the timeout (qemu is
-# killed); 125: the harness failed (no kernel, bad arguments, guest never reported a status).
+# killed); 125: the harness failed (no kernel, bad arguments, guest never reported a status, or
+# it did not boot: a guest that has not started COMMAND within --boot-timeout, 120 s, is killed and
+# booted again, twice at most).
 # REFERENCE section 5 says what works on these machines: TCG only (KVM hangs), no network device.
 set -euo pipefail
 
 here=$(cd "$(dirname "$0")" && pwd)
 timeout_s=900
+boot_timeout=120
 mem_mb=1536
 smp=2
 cpu=max  # numpy 2.x needs at least x86-64-v2; qemu64, the default, lacks it
 
 usage() {
-    echo "usage: $0 [--timeout S] [--mem MB] [--smp N] [--cpu MODEL] -- COMMAND..." >&2
+    echo "usage: $0 [--timeout S] [--boot-timeout S] [--mem MB] [--smp N] [--cpu MODEL] -- COMMAND..." >&2
     exit 125
 }
 
 while (($#)); do
     case "$1" in
         --timeout) timeout_s=${2:?--timeout needs seconds}; shift 2 ;;
+        --boot-timeout) boot_timeout=${2:?--boot-timeout needs seconds}; shift 2 ;;
         --mem) mem_mb=${2:?--mem needs megabytes}; shift 2 ;;
         --smp) smp=${2:?--smp needs a CPU count}; shift 2 ;;
         --cpu) cpu=${2:?--cpu needs a qemu CPU model}; shift 2 ;;
@@ -35,7 +39,7 @@ while (($#)); do
     esac
 done
 (($#)) || usage
-[[ "$timeout_s" =~ ^[0-9]+$ && "$mem_mb" =~ ^[0-9]+$ && "$smp" =~ ^[0-9]+$ ]] || usage
+[[ "$timeout_s" =~ ^[0-9]+$ && "$boot_timeout" =~ ^[0-9]+$ && "$mem_mb" =~ ^[0-9]+$ && "$smp" =~ ^[0-9]+$ ]] || usage
 
 log() { echo "vcan-qemu: $*" >&2; }
 fail() { log "FAILED: $*"; exit 125; }
@@ -70,14 +74,10 @@ resolve() {
 }
 for m in "${wanted[@]}"; do resolve "$m"; done
 
-# Initramfs, cached by kernel version, busybox, init script and module list.
-cache=${RTHS_VCAN_CACHE:-${XDG_CACHE_HOME:-$HOME/.cache}/rths-vcan}
-mkdir -p "$cache"
-key=$( { echo "$kver"; cat /bin/busybox "$here/vcan/init"; printf '%s\n' "${order[@]}"; } \
-    | sha256sum | cut -c1-16)
-initrd=$cache/initramfs-$kver-$key.cpio.gz
-if [[ ! -s "$initrd" ]]; then
-    log "building $initrd"
+# Writes the initramfs (busybox, the init script, the modules in load order) to $1, atomically: a
+# concurrent run sees the whole file or none.
+build_initrd() {
+    local out=$1 stage tmp p b
     stage=$(mktemp -d)
     mkdir -p "$stage/bin" "$stage/modules"
     cp /bin/busybox "$stage/bin/busybox"
@@ -93,12 +93,24 @@ if [[ ! -s "$initrd" ]]; then
         esac
         echo "$b" >>"$stage/modules.order"
     done
-    tmp=$(mktemp "$initrd.XXXXXX")
+    tmp=$(mktemp "$out.XXXXXX")
     (cd "$stage" && find . | cpio -o -H newc --quiet | gzip -1) >"$tmp"
-    mv "$tmp" "$initrd"  # atomic: a concurrent run sees the whole file or none
+    mv "$tmp" "$out"
+    rm -rf "$stage"
+}
+
+# Initramfs, cached by kernel version, busybox, init script and module list; a cached file that
+# is not a whole gzip stream is built again.
+cache=${RTHS_VCAN_CACHE:-${XDG_CACHE_HOME:-$HOME/.cache}/rths-vcan}
+mkdir -p "$cache"
+key=$( { echo "$kver"; cat /bin/busybox "$here/vcan/init"; printf '%s\n' "${order[@]}"; } \
+    | sha256sum | cut -c1-16)
+initrd=$cache/initramfs-$kver-$key.cpio.gz
+if [[ ! -s "$initrd" ]] || ! gzip -tq "$initrd" 2>/dev/null; then
+    log "building $initrd"
+    build_initrd "$initrd"
     # Old builds (another kernel or init); those of the last hour may belong to a running guest.
     find "$cache" -name 'initramfs-*' ! -path "$initrd" -mmin +60 -delete
-    rm -rf "$stage"
 fi
 
 # Per-run directory on the shared host root: the command script in, the exit status out.
@@ -126,20 +138,64 @@ trap 'log "interrupted"; exit 130' INT TERM
     echo
 } >"$run/cmd.sh"
 
-qemu=(qemu-system-x86_64 -accel tcg -cpu "$cpu" -smp "$smp" -m "$mem_mb"
-    -nographic -no-reboot -nic none -vga none
-    -fw_cfg name=etc/sercon-port,string=0
-    -kernel "$kernel" -initrd "$initrd"
-    -append "console=ttyS0 quiet loglevel=3 panic=-1 rths.run=$run"
-    -virtfs local,path=/,mount_tag=hostroot,security_model=passthrough,multidevs=remap)
+# The guest's kernel command line: quiet on the first boot; a retry shows the kernel's log, so a
+# boot that hangs again says where.
+quiet_append="console=ttyS0 quiet loglevel=3 panic=-1 rths.run=$run"
+verbose_append="console=ttyS0 loglevel=7 panic=-1 rths.run=$run"
 
-log "booting $kernel under qemu (tcg, cpu $cpu x ${smp}, ${mem_mb} MB, timeout ${timeout_s} s): $*"
+# Starts qemu in the background (sets qpid): $1 = CPU count, $2 = kernel command line.
+start_guest() {
+    local qemu=(qemu-system-x86_64 -accel tcg -cpu "$cpu" -smp "$1" -m "$mem_mb"
+        -nographic -no-reboot -nic none -vga none
+        -fw_cfg name=etc/sercon-port,string=0
+        -kernel "$kernel" -initrd "$initrd" -append "$2"
+        -virtfs local,path=/,mount_tag=hostroot,security_model=passthrough,multidevs=remap)
+    # etc/sercon-port=0 keeps SeaBIOS's screen-clearing escapes out of the log; qemu warns about
+    # the name (SeaBIOS only reads that one), so that single warning is dropped.
+    timeout --kill-after=10 "$timeout_s" "${qemu[@]}" </dev/null \
+        2> >(grep -v --line-buffered 'externally provided fw_cfg item names' >&2) &
+    qpid=$!
+}
+
+# Waits until the guest has started the command (RUN/started) or qemu has exited: status 0; or
+# until $boot_timeout s have passed: status 1.
+wait_for_boot() {
+    local waited=0
+    while ((waited < boot_timeout)); do
+        [[ -e "$run/started" ]] && return 0
+        kill -0 "$qpid" 2>/dev/null || return 0
+        sleep 1
+        waited=$((waited + 1))
+    done
+    return 1
+}
+
+# A TCG guest boots in seconds, but one boot in CI hung before its init ran and printed nothing
+# for the whole timeout. A boot that does not reach the command is killed and retried: once with
+# the kernel's log on and a freshly built initramfs, then also on one vCPU (single-threaded TCG,
+# no cross-CPU races).
+attempts=("$smp|$quiet_append" "$smp|$verbose_append" "1|$verbose_append")
 t0=$(date +%s%N)
-# etc/sercon-port=0 keeps SeaBIOS's screen-clearing escapes out of the log; qemu warns about the
-# name (SeaBIOS only reads that one), so that single warning is dropped.
-timeout --kill-after=10 "$timeout_s" "${qemu[@]}" </dev/null \
-    2> >(grep -v --line-buffered 'externally provided fw_cfg item names' >&2) &
-qpid=$!
+for ((a = 0; a < ${#attempts[@]}; a++)); do
+    n=${attempts[a]%%|*}
+    append=${attempts[a]#*|}
+    log "booting $kernel under qemu (tcg, cpu $cpu x ${n}, ${mem_mb} MB, timeout ${timeout_s} s, attempt $((a + 1)) of ${#attempts[@]}): $*"
+    rm -f "$run/started"
+    if ((a > 0)); then
+        # Nothing of the cache is trusted on a retry.
+        initrd=$run/initramfs.cpio.gz
+        build_initrd "$initrd"
+    fi
+    t0=$(date +%s%N)
+    start_guest "$n" "$append"
+    wait_for_boot && break
+    log "the guest did not start the command within ${boot_timeout} s; killing qemu"
+    kill "$qpid" 2>/dev/null || true
+    wait "$qpid" 2>/dev/null || true
+    qpid=""
+done
+[[ -n "$qpid" ]] || fail "the guest did not boot in ${#attempts[@]} attempts of ${boot_timeout} s each"
+
 set +e
 wait "$qpid"
 qstatus=$?
