@@ -89,7 +89,8 @@ class PredictedSite:
     def _take(self) -> None:
         for msg in self.shadow.poll():
             j = msg.k
-            self.smith.measured(j, msg.fm[0])
+            # a step the lab held or extrapolated ran another target than the model's
+            self.smith.measured(j, msg.fm[0], judge=not msg.predicted)
             if j + 1 < self.n_steps:   # daq j is the measurement at the start of step j + 1
                 self.xm[j + 1], self.fm[j + 1], self.ctrl[j] = msg.xm[0], msg.fm[0], msg.ctrl[0]
                 if msg.true_x is None:

@@ -309,16 +309,22 @@ class SmithPredictor:
             del self._pred[old]
         return f
 
-    def measured(self, j: int, f) -> bool:
-        """The measured force of step ``j`` arrived; False if it is older than the newest one used."""
+    def measured(self, j: int, f, judge: bool = True) -> bool:
+        """The measured force of step ``j`` arrived; False if it is older than the newest one used.
+
+        ``judge=False``: the lab ran step ``j`` on a target other than the model's (it held or
+        extrapolated a late one), so the mismatch corrects the force but does not count in
+        :attr:`model_error`, which judges the model, not the link.
+        """
         if j <= self.newest_measured or j not in self._pred:
             return False
         e = float(f) - self._pred[j]
         self.correction = e
         self.newest_measured = j
-        self._se += e * e
-        self._sf += float(f) ** 2
-        self._n += 1
+        if judge:
+            self._se += e * e
+            self._sf += float(f) ** 2
+            self._n += 1
         for i in [i for i in self._pred if i < j]:
             del self._pred[i]
         return True
@@ -335,7 +341,8 @@ class SmithPredictor:
 
     @property
     def model_error(self) -> float:
-        """RMS of ``f_j - f_hat_j`` over RMS of ``f_j`` (0: a perfect model), over the run."""
+        """RMS of ``f_j - f_hat_j`` over RMS of ``f_j`` (0: a perfect model), over the steps the
+        lab ran on the model's own target (see :meth:`measured`)."""
         return math.sqrt(self._se / self._sf) if self._sf > 0 else math.nan
 
 

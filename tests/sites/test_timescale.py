@@ -157,6 +157,18 @@ def test_smith_model_error_is_the_relative_rms_mismatch():
     assert not sp.measured(3, 0.0)  # older than the newest used: ignored
 
 
+def test_smith_model_error_leaves_out_the_steps_the_lab_ran_on_another_target():
+    # a held target's measurement corrects the force but is the link's error, not the model's
+    sp = SmithPredictor(Spring(1.0))
+    sp.reset()
+    for k in range(100):
+        sp.predict(k, 1.0)
+        held = 40 <= k < 60
+        sp.measured(k, 0.0 if held else 1.1, judge=not held)
+        assert sp.correction == pytest.approx(-1.0 if held else 0.1)
+    assert sp.model_error == pytest.approx(0.1 / 1.1, rel=1e-12)
+
+
 def test_model_lab_matches_the_emulated_plant(benchmark_plant_tf):
     """ModelLab on a model whose transfer function is the benchmark plant's (python-control, from
     the block diagram) reproduces the emulator's exact ZOH plant, force included."""
