@@ -291,6 +291,7 @@ class _DelayLine:
         self._cv = threading.Condition()
         self._stalled = False
         self._closed = False
+        self._sending = False   # the line's thread is writing an item it took
         self.thread = threading.Thread(target=self._run, name=name, daemon=True)
         self.thread.start()
 
@@ -302,6 +303,21 @@ class _DelayLine:
                 heapq.heappush(self._items, (t, self._seq, payload))
                 self._seq += 1
             self._cv.notify()
+
+    def send_now(self, t: float, payload) -> bool:
+        """Send ``payload`` from the caller's thread if it is due and nothing is ahead of it;
+        False (nothing sent) otherwise, and the caller puts it on the line (:meth:`put`).
+
+        On a link with no delay every chunk is due on arrival: sending it here spares a thread
+        wake-up per chunk, which on a loaded machine made targets late.  Order is kept because
+        the caller is the line's only producer: with nothing queued or being written, nothing can
+        get ahead of this chunk.
+        """
+        with self._cv:
+            if self._items or self._sending or self._stalled or self._closed or t > time.monotonic():
+                return False
+        self._send(payload)
+        return True
 
     def stall(self, on: bool) -> None:
         with self._cv:
@@ -326,6 +342,7 @@ class _DelayLine:
                     head = self._items[0]
                     wait = head[0] - time.monotonic()
                     if wait <= 0:
+                        self._sending = True
                         if self._ordered:
                             return self._items.popleft()[1]
                         return heapq.heappop(self._items)[2]
@@ -342,6 +359,9 @@ class _DelayLine:
                 self._send(payload)
             except OSError:
                 return
+            finally:
+                with self._cv:
+                    self._sending = False
 
 
 class TcpRelay:
@@ -509,7 +529,12 @@ def _pump(src: socket.socket, line: _DelayLine, channel: LinkChannel) -> None:
             data = src.recv(65536)
         except OSError:
             data = b""
-        line.put(channel.delivery(time.monotonic()), data)
+        t = channel.delivery(time.monotonic())
+        try:
+            if not line.send_now(t, data):
+                line.put(t, data)
+        except OSError:   # the other side is gone: as the delay line's thread does, stop
+            return
         if not data:
             return
 

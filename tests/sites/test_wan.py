@@ -260,6 +260,41 @@ def test_tcp_relay_both_directions_and_cut_restore():
     echo.close()
 
 
+def test_zero_delay_relay_keeps_the_stream_whole_and_in_order_across_stalls():
+    # a zero-delay link sends from the reading thread (no delay-line hop); data that queued
+    # during a stall must still go out first, and nothing may be lost or interleaved
+    sink = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    sink.bind(("127.0.0.1", 0))
+    sink.listen(1)
+    n, got = 20000, bytearray()
+
+    def receive():
+        conn, _ = sink.accept()
+        while len(got) < 4 * n:
+            data = conn.recv(65536)
+            if not data:
+                break
+            got.extend(data)
+        conn.close()
+
+    reader = threading.Thread(target=receive)
+    reader.start()
+    with TcpRelay(0, sink.getsockname()[1], ZERO) as relay:
+        c = socket.create_connection(("127.0.0.1", relay.port))
+        c.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        for i in range(n):
+            if i % 4000 == 1000:
+                relay.cut("stall")
+            elif i % 4000 == 1500:
+                relay.restore()
+            c.sendall(struct.pack("<I", i))
+        reader.join(timeout=20)
+        c.close()
+    sink.close()
+    assert len(got) == 4 * n
+    assert list(struct.unpack(f"<{n}I", bytes(got))) == list(range(n))
+
+
 def test_udp_relay_loss_reordering_and_delays():
     """Datagrams every 4 ms through a 20 +/- 2 ms link with 20 % loss: the loss is binomial,
     datagrams overtake each other, the delays follow the request (plus the latency of a relay
