@@ -9,9 +9,10 @@ publishes each step's measurement.  How time advances is the test's policy (:cla
   deterministic, so the criteria equal those of the same test run in one process.
 - *realtime*: the experimental site holds the clock (a fixed rate from a steady clock, as the
   lab's controller does) and spins; it polls a FIFO handler (no callback into a spinning
-  process).  A trial that has not arrived shortly before its tick is extrapolated from the last
-  ones (Lagrange, :class:`rths.sites.timescale.RealTimeTargets`), then held, then the test aborts;
-  each transition is an event, the late trial is stale and dropped, never replayed.
+  process).  A trial that has not arrived shortly before its tick is extrapolated from the newest
+  one with its own velocity and acceleration (Taylor, :class:`rths.sites.timescale.
+  RealTimeTargets`), then held, then the test aborts; each transition is an event, and a late
+  trial is never run itself, only extrapolated from.
 - *predicted*: as realtime, behind a jitter buffer that releases each trial a fixed playout delay
   after it was sent (:class:`rths.sites.timescale.JitterBuffer`); the numerical site bridges that
   delay with a Smith predictor (:mod:`rths.sites.numerical`).
@@ -164,7 +165,7 @@ class ActorSite:
         self._daq_sent_ns: dict[int, int] = {}
         self._schedule = (0.0, 1.0)   # predicted: (wall time the schedule sends trial 0, period)
         self._lat = StepSeries(n_steps)   # link round trips (s)
-        self._stale: list[tuple[int, float]] = []
+        self._stale: list[tuple[int, float, float, float]] = []   # (k, x_d, v_d, a_d)
         serve = {"lockstep": self._serve_lockstep, "realtime": self._serve_realtime,
                  "predicted": self._serve_realtime, "continuous": self._serve_continuous}[policy.name]
         rep = self._rep
@@ -264,7 +265,7 @@ class ActorSite:
                 xd, vd, ad = _values(chosen, True)
                 targets.k = 0
             else:
-                cmd = targets.step((chosen.k, chosen.xd[0]) if chosen is not None else None)
+                cmd = targets.step((chosen.k, chosen.xd[0], chosen.vd[0], chosen.ad[0]) if chosen is not None else None)
                 if targets.aborted:
                     rep.state = "aborted"
                     rep.reason = (f"no trial from the numerical site for {targets.monitor.worst_late_s * 1e3:.1f} ms "
@@ -274,9 +275,8 @@ class ActorSite:
                     xd, vd, ad = _values(chosen, True)
                     if targets.offset:   # rejoining the targets after predicted steps
                         xd, vd = cmd, vd + targets.offset_rate
-                else:
-                    xd = cmd
-                    vd, ad = _predicted_rates(cmd, history, clock.period)
+                else:   # extrapolated from the newest target with its own rates, or held at rest
+                    xd, vd, ad = cmd, targets.velocity, targets.acceleration
             predicted = chosen is None or chosen.k != k
             rep.predicted_steps += predicted
             history.append((xd, vd, ad))
@@ -404,7 +404,7 @@ class ActorSite:
             # its step already ran on a prediction: never applied, but still the best node for
             # extrapolating the steps after it (a gap would make the targets hold instead)
             self._rep.late_targets += 1
-            self._stale.append((msg.k, msg.xd[0]))
+            self._stale.append((msg.k, msg.xd[0], msg.vd[0], msg.ad[0]))
             return
         if sent is not None:
             self._lat.append((time.monotonic_ns() - sent) * 1e-9)
@@ -528,23 +528,6 @@ def _bridge_targets(last: tuple, new: tuple, n: int) -> list[tuple[float, float,
     """The ``n`` targets between the last executed ``(xd, vd, ad)`` and the next one, linearly."""
     a, b = np.asarray(last, float), np.asarray(new, float)
     return [tuple(a + (b - a) * (i / (n + 1))) for i in range(1, n + 1)]
-
-
-def _predicted_rates(cmd: float, history: list, period: float) -> tuple[float, float]:
-    """Velocity and acceleration of a step the lab predicted (no trial in time).
-
-    Extrapolating, the last step's acceleration is kept and the velocity advanced with it (the
-    second-order extrapolation's own rates); held, the target is at rest.  Differencing the
-    commands instead turns the kink where extrapolation gives way to a hold, or the new trial
-    arrives, into an acceleration spike that a model-based feedforward (which uses ``a_d`` and
-    its derivative) turns into a command spike of millimetres.
-    """
-    if not history:
-        return 0.0, 0.0
-    x1, v1, a1 = history[-1]
-    if cmd == x1:
-        return 0.0, 0.0
-    return v1 + a1 * period, a1
 
 
 def _values(trial: Trial, one: bool) -> tuple:

@@ -434,13 +434,24 @@ class LateDataMonitor:
 class RealTimeTargets:
     """The experimental site's target stream in a real-time policy, one call per period.
 
-    ``step(new)`` takes ``(k, x_d)`` of the target the jitter buffer released for this period
-    (or None) and returns the command for step ``self.k`` (which advances by one per call).  On
-    time, the target itself; late, the Lagrange extrapolation of the last ``order + 1``
-    consecutive targets (Horiuchi et al. 1999's predictor) to the current step, but never further
-    than ``extrapolate_s`` past the newest target: beyond that the command holds there; beyond
-    ``extrapolate_s + hold_s`` the monitor aborts.  The latest value wins: a late target is still
-    taken into the history (it shortens the extrapolation), an older one is ignored.
+    ``step(new)`` takes the target the link delivered for this period, ``(k, x_d)`` or
+    ``(k, x_d, v_d, a_d)`` (or None), and returns the command for step ``self.k`` (which
+    advances by one per call).  On time, the target itself; late, an extrapolation to the current
+    step, but never further than ``extrapolate_s`` past the newest target: beyond that the command
+    holds there; beyond ``extrapolate_s + hold_s`` the monitor aborts.  The latest value wins: a
+    late target is still taken (:meth:`fill`: it shortens the extrapolation), an older one is
+    ignored.
+
+    The extrapolation is the Taylor expansion of the newest target when it carries its
+    integrator's rates (``x + v tau + a tau^2 / 2``, with the command's own rates
+    :attr:`velocity` and :attr:`acceleration` consistent with it), else the Lagrange
+    extrapolation of the last ``order + 1`` consecutive targets (Horiuchi et al. 1999's
+    predictor).  The Taylor form needs no run of consecutive targets, so a stream where every
+    target comes a step late is followed to third order, not held.
+
+    After a hold (not after extrapolating, whose error is third order) the newest target may be
+    millimetres from the held command: the command then carries on from the hold and the
+    difference (:attr:`offset`) is taken out at a bounded rate.
 
     Parameters
     ----------
@@ -449,9 +460,11 @@ class RealTimeTargets:
     extrapolate_s, hold_s : float
         The late-data bounds (:class:`LateDataMonitor`).
     order : int
-        Extrapolation order (default 2).
+        Lagrange extrapolation order for targets without rates (default 2).
     on_event : callable, optional
         Passed to the monitor.
+    rejoin_s, rejoin_mps : float
+        Time constant and largest rate at which the offset after a hold is taken out.
     """
 
     def __init__(self, period_s: float, extrapolate_s: float = 0.01, hold_s: float = 0.1, order: int = 2,
@@ -468,15 +481,21 @@ class RealTimeTargets:
         """At rest at ``x0``, step 0 (the next call is step 1)."""
         self.monitor.reset()
         self._hist: deque = deque([(j, float(x0)) for j in range(-self.order, 1)], maxlen=self.order + 1)
+        #: the newest target's rates (v_d, a_d), when it came with them
+        self._rates: tuple[float, float] | None = (0.0, 0.0)
         self.k = 0
         self.command = float(x0)
+        #: the command's velocity and acceleration (m/s, m/s^2) when they are known: the target's
+        #: own, or those of its Taylor extrapolation (0 while holding); None after a Lagrange one
+        self.velocity: float | None = 0.0
+        self.acceleration: float | None = 0.0
         self.extrapolated = 0
         self.held = 0
-        #: what the command still differs from the targets by, after predicted steps (m), and how
-        #: fast that difference is taken out (m/s): the command rejoins the targets, never jumps
+        #: what the command still differs from the targets by, after a hold (m), and how fast that
+        #: difference is taken out (m/s): the command rejoins the targets, never jumps
         self.offset = 0.0
         self.offset_rate = 0.0
-        self._predicted = False
+        self._holding = False
         self._command_before = self.command
 
     @property
@@ -488,36 +507,48 @@ class RealTimeTargets:
         return self.monitor.state
 
     def step(self, new=None) -> float:
-        """One period with the released target ``(k, x_d)`` or None; return the command."""
+        """One period with the released target ``(k, x_d[, v_d, a_d])`` or None; return the command."""
         self.k += 1
         previous, newest_before = self.command, self._hist[-1][0]
-        if new is not None and new[0] > self._hist[-1][0]:
-            self._hist.append((int(new[0]), float(new[1])))
+        if new is not None:
+            self.fill(*new)
         newest, value = self._hist[-1]
         late = max(0, self.k - newest)
         state = self.monitor.update(self.k, self.k * self.period_s, late * self.period_s)
         raw = previous - self.offset   # holding: where the last command was headed
+        self.velocity = self.acceleration = 0.0
         if late == 0:
             raw = value
-        elif state != ABORTED and self._consecutive():
-            b = min(float(late), self._b_max)
-            coeffs = lagrange_extrapolation(self.order, b)
-            raw = sum(c * v for c, (_, v) in zip(coeffs, reversed(self._hist)))
+            self.velocity, self.acceleration = self._rates if self._rates is not None else (None, None)
+        elif state != ABORTED and (self._rates is not None or self._consecutive()):
+            raw = self._extrapolate(value, min(float(late), self._b_max), holding=state == HOLDING)
             if state == EXTRAPOLATING:
                 self.extrapolated += 1
             else:
                 self.held += 1
         else:
             self.held += 1
-        if self._predicted and newest != newest_before:
-            # new targets after predicted steps: the command carries on from what the prediction
-            # would have commanded now, and the difference is taken out at a bounded rate
+        if self._holding and newest != newest_before:
+            # new targets after a hold: the command carries on from the hold and the difference
+            # is taken out at a bounded rate
             self.offset = 2.0 * previous - self._command_before - raw
-        self._predicted = late > 0
+        self._holding = late > 0 and state != EXTRAPOLATING
         self._take_out_offset()
         self.command = raw + self.offset
         self._command_before = previous
         return self.command
+
+    def _extrapolate(self, value: float, b: float, holding: bool) -> float:
+        """The newest target carried ``b`` periods ahead (sets the command's rates)."""
+        if self._rates is None:
+            coeffs = lagrange_extrapolation(self.order, b)
+            self.velocity = self.acceleration = None
+            return sum(c * v for c, (_, v) in zip(coeffs, reversed(self._hist)))
+        v, a = self._rates
+        tau = b * self.period_s
+        if not holding:   # holding at the bound's value: at rest
+            self.velocity, self.acceleration = v + a * tau, a
+        return value + v * tau + 0.5 * a * tau * tau
 
     def _take_out_offset(self) -> None:
         """Decay :attr:`offset` with time constant ``rejoin_s``, at most ``rejoin_mps``.
@@ -534,12 +565,15 @@ class RealTimeTargets:
         self.offset -= delta
         self.offset_rate = -delta / self.period_s
 
-    def fill(self, k: int, xd: float) -> None:
-        """A target that came too late for its own step: it fills its gap in the history (the
-        extrapolation needs consecutive targets), and is never a command itself."""
+    def fill(self, k: int, xd: float, vd: float | None = None, ad: float | None = None) -> None:
+        """Take target ``k``: a late one fills its gap in the history (never a command itself,
+        but the node the steps after it are extrapolated from); one older than the history is
+        ignored."""
         idx = [j for j, _ in self._hist]
         if k in idx or k < idx[0]:
             return
+        if k > idx[-1]:
+            self._rates = None if vd is None or ad is None else (float(vd), float(ad))
         self._hist.append((int(k), float(xd)))
         ordered = sorted(self._hist)
         self._hist.clear()

@@ -261,6 +261,31 @@ def test_real_time_targets_resume_when_late_data_comes():
     assert rt.step((7, 7.0)) == 7.0 and rt.state == ON_TIME
 
 
+def test_targets_each_a_step_late_are_followed_to_third_order_with_their_rates():
+    """Every target arrives one period late, with its integrator's rates: the command is its
+    Taylor extrapolation (error ~ jerk tau^3 / 6, nanometres), never held, never offset, and the
+    command's own velocity and acceleration go with it.  (Treating each late target as a rejoin
+    after a hold made a staircase of the command and voided a soak.)"""
+    period, amp, w = 1 / 1024, 2e-3, 2 * np.pi * 3.0
+    x = lambda k: amp * np.sin(w * k * period)
+    v = lambda k: amp * w * np.cos(w * k * period)
+    a = lambda k: -amp * w * w * np.sin(w * k * period)
+    rt = RealTimeTargets(period, extrapolate_s=0.01, hold_s=0.1)
+    rt.reset(0.0)
+    err = []
+    for k in range(1, 2049):
+        if k > 1:
+            rt.fill(k - 1, x(k - 1), v(k - 1), a(k - 1))
+        cmd = rt.step(None)
+        if k > 1:
+            err.append((cmd - x(k), rt.velocity - v(k), rt.acceleration - a(k)))
+    ex, ev, ea = np.abs(np.array(err)).max(axis=0)
+    jerk = amp * w ** 3
+    assert ex <= 1.01 * jerk * period ** 3 / 6          # 2 nm
+    assert ev <= 1.01 * jerk * period ** 2 / 2 and ea <= 1.01 * jerk * period
+    assert rt.held == 0 and rt.extrapolated == 2048 and rt.offset == 0.0
+
+
 def test_continuous_clock_slows_holds_and_aborts():
     events = []
     clock = ContinuousTimeAdvance(ratio=4, dt=0.001, extrapolation_limit=0.5, max_hold_s=0.01, on_event=events.append)
