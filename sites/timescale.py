@@ -450,8 +450,9 @@ class RealTimeTargets:
     target comes a step late is followed to third order, not held.
 
     After a hold (not after extrapolating, whose error is third order) the newest target may be
-    millimetres from the held command: the command then carries on from the hold and the
-    difference (:attr:`offset`) is taken out at a bounded rate.
+    millimetres from the held command: the command then carries on from the hold, position and
+    velocity, and the difference (:attr:`offset`) is taken out, critically damped, at a bounded
+    rate.
 
     Parameters
     ----------
@@ -473,8 +474,9 @@ class RealTimeTargets:
         self.order = positive_int(order, "order", minimum=0)
         self.monitor = LateDataMonitor(extrapolate_s, hold_s, on_event)
         self._b_max = self.monitor.extrapolate_s / self.period_s
-        self._decay = math.exp(-self.period_s / _positive(rejoin_s, "rejoin_s"))
-        self._max_delta = _positive(rejoin_mps, "rejoin_mps") * self.period_s
+        self._w = 1.0 / _positive(rejoin_s, "rejoin_s")
+        self._decay = math.exp(-self.period_s * self._w)
+        self._max_rate = _positive(rejoin_mps, "rejoin_mps")
         self.reset()
 
     def reset(self, x0: float = 0.0) -> None:
@@ -491,11 +493,12 @@ class RealTimeTargets:
         self.acceleration: float | None = 0.0
         self.extrapolated = 0
         self.held = 0
-        #: what the command still differs from the targets by, after a hold (m), and how fast that
-        #: difference is taken out (m/s): the command rejoins the targets, never jumps
+        #: what the command still differs from the targets by, after a hold (m), and the rate of
+        #: that difference (m/s): the command rejoins the targets, never jumps
         self.offset = 0.0
         self.offset_rate = 0.0
         self._holding = False
+        self._newest_stepped = 0   # the newest target when the last step ran
         self._command_before = self.command
 
     @property
@@ -509,7 +512,8 @@ class RealTimeTargets:
     def step(self, new=None) -> float:
         """One period with the released target ``(k, x_d[, v_d, a_d])`` or None; return the command."""
         self.k += 1
-        previous, newest_before = self.command, self._hist[-1][0]
+        # the newest target of the last step (late ones may have been filled in since)
+        previous, newest_before = self.command, self._newest_stepped
         if new is not None:
             self.fill(*new)
         newest, value = self._hist[-1]
@@ -529,12 +533,20 @@ class RealTimeTargets:
         else:
             self.held += 1
         if self._holding and newest != newest_before:
-            # new targets after a hold: the command carries on from the hold and the difference
-            # is taken out at a bounded rate
+            # new targets after a hold: the command carries on from the hold, position and
+            # velocity, and the difference is taken out at a bounded rate
             self.offset = 2.0 * previous - self._command_before - raw
+            v_hold = (previous - self._command_before) / self.period_s
+            self.offset_rate = v_hold - self.velocity if self.velocity is not None else 0.0
+            a_offset = 0.0   # this period carries on from the hold; the rejoin starts with the next
+        else:
+            a_offset = self._take_out_offset()
         self._holding = late > 0 and state != EXTRAPOLATING
-        self._take_out_offset()
+        self._newest_stepped = newest
         self.command = raw + self.offset
+        if self.velocity is not None and self.acceleration is not None:
+            self.velocity += self.offset_rate
+            self.acceleration += a_offset
         self._command_before = previous
         return self.command
 
@@ -550,20 +562,31 @@ class RealTimeTargets:
             self.velocity, self.acceleration = v + a * tau, a
         return value + v * tau + 0.5 * a * tau * tau
 
-    def _take_out_offset(self) -> None:
-        """Decay :attr:`offset` with time constant ``rejoin_s``, at most ``rejoin_mps``.
+    def _take_out_offset(self) -> float:
+        """Take :attr:`offset` out as a critically damped motion of time constant ``rejoin_s``,
+        its rate at most ``rejoin_mps``; returns the offset's acceleration this period.
 
         After a hold of tens of milliseconds the newest target may be millimetres away from the
-        held command; taking it in one period would ask the actuator for metres per second (and a
-        model-based feedforward, which differentiates the command, for far more).  This is the
-        ramp a lab's controller makes after a hold.
+        held command, and moving at another velocity; taking either in one period would ask the
+        actuator for metres per second (and a model-based feedforward, which differentiates the
+        command, for far more).  Starting from the hold's own position and velocity, the
+        command's velocity stays continuous: this is the ramp a lab's controller makes after a
+        hold.
         """
-        delta = self.offset * (1.0 - self._decay)
-        delta = max(-self._max_delta, min(self._max_delta, delta))
-        if abs(self.offset - delta) < 1e-9:   # 1 nm: below the PDO resolution
-            delta = self.offset
-        self.offset -= delta
-        self.offset_rate = -delta / self.period_s
+        e0, v0 = self.offset, self.offset_rate
+        if e0 == 0.0 and v0 == 0.0:
+            return 0.0
+        h, w = self.period_s, self._w
+        c = v0 + w * e0
+        e1 = (e0 + c * h) * self._decay
+        v1 = (v0 - w * c * h) * self._decay
+        if abs(v1) > self._max_rate:
+            v1 = math.copysign(self._max_rate, v1)
+            e1 = e0 + 0.5 * (v0 + v1) * h
+        if abs(e1) < 1e-9 and abs(v1) < 1e-6:   # 1 nm: below the PDO resolution
+            e1, v1 = 0.0, 0.0
+        self.offset, self.offset_rate = e1, v1
+        return (v1 - v0) / h
 
     def fill(self, k: int, xd: float, vd: float | None = None, ad: float | None = None) -> None:
         """Take target ``k``: a late one fills its gap in the history (never a command itself,

@@ -319,3 +319,33 @@ def test_after_a_hold_the_command_rejoins_the_targets_at_a_bounded_rate():
     k_end = 699
     assert cmds[-1] == pytest.approx(v * k_end * period, abs=1e-12)   # rejoined, exactly
     assert rt.offset == 0.0 and rt.offset_rate == 0.0
+
+
+def test_after_a_hold_late_targets_rejoin_with_a_continuous_velocity():
+    """The lab fills late targets in before its step: those that end a hold must rejoin like an
+    on-time one (they once made the command jump), and the rejoin starts from the hold's own
+    velocity, so the command's velocity does not jump, and the rates it reports are its own."""
+    period, amp, w = 1 / 1024, 2e-3, 2 * np.pi * 3.0
+    x = lambda k: amp * np.sin(w * k * period)
+    v = lambda k: amp * w * np.cos(w * k * period)
+    a = lambda k: -amp * w * w * np.sin(w * k * period)
+    rt = RealTimeTargets(period, extrapolate_s=0.01, hold_s=1.0, rejoin_s=0.02, rejoin_mps=0.05)
+    rt.reset(0.0)
+    cmd, vel = [], []
+    for k in range(1, 1025):
+        if k > 1 and not 300 <= k < 330:           # 30 ms without targets, then one step late
+            rt.fill(k - 1, x(k - 1), v(k - 1), a(k - 1))
+        cmd.append(rt.step(None))
+        vel.append(rt.velocity)
+    cmd, vel = np.array(cmd), np.array(vel)
+    assert rt.held > 0 and np.max(np.abs(cmd[290:330] - x(np.arange(291, 331)))) > 2e-4   # held 0.2 mm behind
+    rejoin = slice(320, 500)   # from inside the hold (cmd[i] is step i + 1; the targets come back at 330)
+    fd = np.diff(cmd) / period
+    assert np.max(np.abs(fd[rejoin])) <= amp * w + 0.05        # no jump: at most the bounded rate above the targets'
+    # velocity continuous: under a quarter of the targets' own velocity per period (a jump from the
+    # hold to the targets' velocity would be all of it, 0.038 m/s)
+    assert np.max(np.abs(np.diff(vel[rejoin]))) < 0.25 * amp * w
+    mid = 0.5 * (vel[1:] + vel[:-1])
+    assert np.max(np.abs(fd[rejoin] - mid[rejoin])) < 1e-3      # its rates are its own
+    assert cmd[-1] == pytest.approx(x(1024), abs=1e-8) and rt.offset == 0.0
+
