@@ -175,14 +175,13 @@ wait_for_boot() {
 # the kernel's log on and a freshly built initramfs, then also on one vCPU (single-threaded TCG,
 # no cross-CPU races).
 attempts=("$smp|$quiet_append" "$smp|$verbose_append" "1|$verbose_append")
-t0=$(date +%s%N)
 for ((a = 0; a < ${#attempts[@]}; a++)); do
     n=${attempts[a]%%|*}
     append=${attempts[a]#*|}
     log "booting $kernel under qemu (tcg, cpu $cpu x ${n}, ${mem_mb} MB, timeout ${timeout_s} s, attempt $((a + 1)) of ${#attempts[@]}): $*"
     rm -f "$run/started"
-    if ((a > 0)); then
-        # Nothing of the cache is trusted on a retry.
+    if ((a == 1)); then
+        # Nothing of the cache is trusted on a retry (the third boot reuses this build).
         initrd=$run/initramfs.cpio.gz
         build_initrd "$initrd"
     fi
