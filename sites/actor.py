@@ -271,11 +271,9 @@ class ActorSite:
                     rep.reason = (f"no trial from the numerical site for {targets.monitor.worst_late_s * 1e3:.1f} ms "
                                   f"at step {k}: extrapolated, held, then aborted")
                     break
-                if chosen is not None and chosen.k == k and not (targets.offset or targets.offset_rate):
-                    xd, vd, ad = _values(chosen, True)
-                else:   # extrapolated from the newest target with its own rates, held at rest, or
-                    # rejoining the targets after a hold: the command and its own rates
-                    xd, vd, ad = cmd, targets.velocity, targets.acceleration
+                # the trial itself when on time; else extrapolated from the newest trial with its
+                # own rates, held at rest, or rejoining the trials after a hold
+                xd, vd, ad = cmd, targets.velocity, targets.acceleration
             predicted = chosen is None or chosen.k != k
             rep.predicted_steps += predicted
             history.append((xd, vd, ad))
