@@ -16,7 +16,7 @@ import numpy as np
 from rths.analysis.plots import _figure, save_figure
 
 __all__ = ["plot_building_histories", "plot_damper_loops", "plot_peak_responses", "plot_force_tracking",
-           "plot_csi", "plot_weight_sweep", "plot_all", "STRATEGY_LABELS"]
+           "plot_csi", "plot_weight_sweep", "plot_oil_column_study", "plot_all", "STRATEGY_LABELS"]
 
 STRATEGY_LABELS = {
     "uncontrolled": "uncontrolled",
@@ -201,6 +201,47 @@ def plot_weight_sweep(sweep: dict, path) -> Path:
     return save_figure(fig, path)
 
 
+def plot_oil_column_study(study: dict, ideal: dict, path) -> Path:
+    """Clipped-optimal with and without command shaping against the actuator's oil column: the
+    normalised peak drift and the actuator's true tracking error J2_true per record, with the
+    lab's actuator, with the stiffened columns, and (dashed) with an ideal actuator.
+
+    Parameters
+    ----------
+    study : dict
+        :func:`rths.sites.experiments.mr_damper.oil_column_study`'s result.
+    ideal : dict
+        ``{record: {law: normalised peak drift}}`` with an ideal actuator (may be empty).
+    """
+    fig, ax = _figure(2, size=(8.0, 6.5))
+    names = list(study["records"])
+    keys = [f"{f:g}" for f in study["factors"]]
+    laws = ("clipped_optimal", "clipped_optimal_shaped")
+    width = 0.8 / (len(keys) * len(laws))
+    for i, name in enumerate(names):
+        for j, key in enumerate(keys):
+            for k, law in enumerate(laws):
+                m = study["records"][name][key][law]
+                xpos = i + (j * len(laws) + k - (len(keys) * len(laws) - 1) / 2) * width
+                kw = dict(width=width, color=_COLOURS[law], alpha=1.0 if j == 0 else 0.5,
+                          label=f"{STRATEGY_LABELS[law]}, oil column x{key}" if i == 0 else None)
+                ax[0, 0].bar(xpos, m["normalised_peak_drift"], **kw)
+                ax[1, 0].bar(xpos, m["J2_true"] or np.nan, **kw)
+        for law in laws:
+            if law in ideal.get(name, {}):
+                ax[0, 0].hlines(ideal[name][law], i - 0.42, i + 0.42, colors=_COLOURS[law], linestyles="--", lw=1,
+                                label=f"{STRATEGY_LABELS[law]}, ideal actuator" if i == 0 else None)
+    lo = min(study["records"][n][key][law]["normalised_peak_drift"] for n in names for key in keys for law in laws)
+    ax[0, 0].set_ylim(0.95 * lo, None)
+    ax[0, 0].set_ylabel("normalised peak drift")
+    ax[1, 0].set_ylabel("J2_true (%)")
+    for a in ax[:, 0]:
+        a.set_xticks(range(len(names)), names)
+        a.grid(True, axis="y", alpha=0.3)
+    ax[0, 0].legend(fontsize=7)
+    return save_figure(fig, path)
+
+
 def plot_all(result: dict, histories: dict, prefix) -> list[Path]:
     """Every figure of a benchmark run: ``PREFIX_peaks.png``, ``PREFIX_<record>_histories.png``,
     ``PREFIX_<record>_loops.png``, ``PREFIX_force_tracking.png``, ``PREFIX_csi.png``."""
@@ -217,4 +258,12 @@ def plot_all(result: dict, histories: dict, prefix) -> list[Path]:
         paths.append(plot_csi(histories["csi"], f"{prefix}_csi.png"))
     if "weight_sweep" in result:
         paths.append(plot_weight_sweep(result["weight_sweep"], f"{prefix}_weight_sweep.png"))
+    if "oil_column_study" in result:
+        ideal = {}
+        for name, entry in result["records"].items():
+            unc = np.array(entry["uncontrolled"]["peak_drift_m"]) if "uncontrolled" in entry else None
+            for law, m in entry.items():
+                if unc is not None and isinstance(m, dict) and m.get("ideal_actuator"):
+                    ideal.setdefault(name, {})[law] = float(np.max(np.array(m["ideal_actuator"]["peak_drift_m"]) / unc))
+        paths.append(plot_oil_column_study(result["oil_column_study"], ideal, f"{prefix}_oil_column.png"))
     return paths

@@ -13,6 +13,9 @@ Measures, in one run:
     (chosen on both records together) and at every common weight, with what decides it (the
     law's switching rate and dwell times against the driver's shaped transitions, the tracking
     of the desired force, the time at full current before the peaks);
+  * the shaping comparison with the actuator's oil column stiffened (``--oil-column 10``): the
+    same RTHS, the controller identified again, to show what the column's give under the shaped
+    law's fast force changes costs;
   * force tracking (clipped, inverse model, inverse model + command shaping);
   * CSI: the actuator's delay at 0, 0.5, 1, 2.5 A and the tracking of model-based-fffb;
   * speed: simulated seconds per wall second of the RTHS runs.
@@ -121,6 +124,9 @@ def main(argv=None) -> int:
     ap.add_argument("--seeds", type=int, default=3, help="noise seeds for the shaping comparison (>= 1)")
     ap.add_argument("--weights", default="0.1,0.3,1,3,10,30",
                     help="LQR drift weights of the shaping comparison (comma-separated; empty: skip)")
+    ap.add_argument("--oil-column", default="10",
+                    help="oil-column stiffening factors of the shaping comparison (comma-separated; the "
+                         "lab's actuator, 1, is the baseline; empty: skip)")
     ap.add_argument("--out", default=str(HERE / "results" / "mr_damper.json"))
     ap.add_argument("--driver-sweep", metavar="TAUS",
                     help="only compare clipped-optimal with and without shaping for these driver time "
@@ -170,6 +176,17 @@ def main(argv=None) -> int:
         sweep = mr.weight_sweep(gms, weights, controller=ctrl, uncontrolled=unc, done=done, progress=progress)
         result["weight_sweep"] = sweep
         result["goals"].update(sweep["goals"])
+    factors = [float(f) for f in args.oil_column.split(",") if f.strip()]
+    if factors:
+        gms = {name: mr.load_record_by_name(name, args.record_dir).scaled(args.scale) for name in records}
+        unc = {name: result["records"][name]["uncontrolled"]["peak_drift_m"] for name in records}
+        done = {(name, law): result["records"][name][law] for name in records for law in mr.SHAPING_PAIR}
+        study = mr.oil_column_study(gms, [1.0] + [f for f in factors if f != 1.0], uncontrolled=unc, done=done,
+                                    progress=progress)
+        result["oil_column_study"] = study
+        for key, goal in study["goals"].items():
+            if key != "1":
+                result["goals"][f"shaped_below_clipped_normalised_peak_drift_oil_column_x{key}"] = goal
     result["machine"] = {"python": platform.python_version(), "processor": platform.processor(),
                          "note": "2-core machine shared with other engineers: wall times are noisy"}
     print(mr.format_table(result))
@@ -185,6 +202,13 @@ def main(argv=None) -> int:
         print("best weights (both records together): " + ", ".join(
             f"{law} q_drift {b['q_drift']:g} (worst record {b['worst_normalised_peak_drift']:.3f})"
             for law, b in sw["best"].items()))
+    if "oil_column_study" in result:
+        st = result["oil_column_study"]
+        for name, entry in st["records"].items():
+            print(f"{name} normalised peak drift (J2_true) by oil column: " + "; ".join(
+                f"x{key}: " + " / ".join(f"{m['normalised_peak_drift']:.3f} ({m['J2_true'] or float('nan'):.2f} %)"
+                                         for m in (laws[law] for law in mr.SHAPING_PAIR))
+                for key, laws in entry.items()) + " (clipped / shaped)")
     print(f"RTHS {result['speed']['rths_x_real_time']:.2f}x real time "
           f"(ideal-actuator reference {result['speed']['ideal_actuator_x_real_time']:.2f}x)")
     out = Path(args.out)

@@ -44,7 +44,7 @@ from .mr_damper import LARGE_SCALE_DAMPER, LARGE_SCALE_DRIVER, CurrentDriver, MR
 from .servo import ServoHydraulicActuator
 from .transfer_system import ServoHydraulicParams, TransferSystem, _check_dt
 
-__all__ = ["MRDamperTransferSystem", "LARGE_SCALE_ACTUATOR", "LARGE_SCALE_ACTUATOR_PARAMS",
+__all__ = ["MRDamperTransferSystem", "LARGE_SCALE_ACTUATOR", "LARGE_SCALE_ACTUATOR_PARAMS", "large_scale_actuator",
            "LARGE_SCALE_MOVING_MASS", "LARGE_SCALE_ACTUATOR_TF"]
 
 #: Moving mass of piston, rod, load cell, clevis and damper rod (kg).
@@ -58,10 +58,30 @@ _DEN = LARGE_SCALE_ACTUATOR_TF[1]
 LARGE_SCALE_ACTUATOR_PARAMS = ServoHydraulicParams(
     a1b0=_DEN[3] * _A2, a2=_A2, a3=1.0, b1=_DEN[1], b2=_DEN[2],
     me=LARGE_SCALE_MOVING_MASS, ke=0.0, ce=0.0, gain=1.0)
+
+
+def large_scale_actuator(oil_column_factor: float = 1.0) -> ServoHydraulicActuator:
+    """The damper's actuator (module notes), its oil column ``oil_column_factor`` times stiffer.
+
+    A stiffer oil column is the same actuator with ``1 / oil_column_factor`` of the trapped oil
+    (a shorter stroke, or the servo-valve mounted on the cylinder): the oil column
+    ``4 beta A_p^2 / V_t`` grows by the factor while the servo-valve, the supply, the piston and
+    the servo-loop gain ``a1b0 / a2`` stay, so the response against a rigid, massless specimen is
+    unchanged and only the piston's give under the specimen's force, ``F / k_oil``, shrinks.  It
+    is the counterfactual of the command-shaping study (the damper's fast force changes against
+    the oil column's compliance).
+    """
+    if not (math.isfinite(oil_column_factor) and oil_column_factor > 0):
+        raise ValueError(f"oil_column_factor must be a positive factor, got {oil_column_factor!r}")
+    p = LARGE_SCALE_ACTUATOR_PARAMS
+    params = ServoHydraulicParams(a1b0=p.a1b0 * oil_column_factor, a2=p.a2 * oil_column_factor, a3=p.a3,
+                                  b1=p.b1, b2=p.b2, me=p.me, ke=p.ke, ce=p.ce, gain=p.gain)
+    return ServoHydraulicActuator.matched_to(params, supply_pressure=21e6, piston_area=1.2e-2, bulk_modulus=1.0e9,
+                                             spool_limit=1e-3, rated_current=0.01, no_load_velocity=1.0)
+
+
 #: The physical actuator whose linearisation is :data:`LARGE_SCALE_ACTUATOR_PARAMS`.
-LARGE_SCALE_ACTUATOR = ServoHydraulicActuator.matched_to(
-    LARGE_SCALE_ACTUATOR_PARAMS, supply_pressure=21e6, piston_area=1.2e-2, bulk_modulus=1.0e9,
-    spool_limit=1e-3, rated_current=0.01, no_load_velocity=1.0)
+LARGE_SCALE_ACTUATOR = large_scale_actuator()
 
 
 class MRDamperTransferSystem(TransferSystem):

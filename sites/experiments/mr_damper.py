@@ -65,7 +65,7 @@ import numpy as np
 from rths.analysis.criteria import nrms, peak_error, tracking_delay
 from rths.controllers.semiactive import (CommandShaping, InverseDamperForce, PassiveOff, PassiveOn,
                                          clip_current, design_clipped_optimal)
-from rths.emulator.damper_transfer_system import LARGE_SCALE_ACTUATOR, MRDamperTransferSystem
+from rths.emulator.damper_transfer_system import LARGE_SCALE_ACTUATOR, MRDamperTransferSystem, large_scale_actuator
 from rths.emulator.limits import Limits
 from rths.emulator.mr_damper import (LARGE_SCALE_DAMPER, LARGE_SCALE_DRIVER, CurrentDriver,
                                      MRDamper, MRDamperParams)
@@ -83,7 +83,7 @@ __all__ = [
     "DAMPER_LIMITS", "run_numerical_reference", "force_tracking_trajectory", "FORCE_LAWS", "CSI_CURRENTS",
     "identify_damper_actuator_test", "normalised_peak_drift", "benchmark_command", "format_table",
     "damper_host_config", "open_damper_can_setup", "shaping_diagnostics", "weight_sweep",
-    "numerical_model", "lab_setup", "lab_host_config", "driver_of", "strategy_of",
+    "numerical_model", "lab_setup", "lab_host_config", "driver_of", "strategy_of", "oil_column_study",
 ]
 
 #: Loop rate of the MR damper experiments (Hz).
@@ -113,14 +113,19 @@ def building(zeta: float = 0.02) -> LinearStructure:
 
 def damper_setup(dt: float = 1.0 / RATE_HZ, seed=0, *, noise: bool = True, quantize: bool = True,
                  damper: MRDamperParams = LARGE_SCALE_DAMPER, driver: CurrentDriver = LARGE_SCALE_DRIVER,
-                 substeps: int = 8, limits: Limits = DAMPER_LIMITS) -> EmulatedSetup:
+                 substeps: int = 8, limits: Limits = DAMPER_LIMITS,
+                 oil_column_factor: float = 1.0) -> EmulatedSetup:
     """The emulated large-scale setup: D/A, actuator + MR damper, sensor noise, A/D, limits.
 
     18-bit converters over +/-10 V: command and displacement 20 mm/V (+/-200 mm, LSB 1.5 um),
     force 30 kN/V (+/-300 kN, LSB 2.3 N); noise RMS 0.05 mm and 150 N; the limits of
-    :data:`DAMPER_LIMITS`.  ``substeps`` sets the servo-controller's rate (8 x 1024 Hz).
+    :data:`DAMPER_LIMITS`.  ``substeps`` sets the servo-controller's rate (8 x 1024 Hz);
+    ``oil_column_factor`` stiffens the actuator's oil column
+    (:func:`~rths.emulator.damper_transfer_system.large_scale_actuator`, the counterfactual of
+    :func:`oil_column_study`).
     """
-    ts = MRDamperTransferSystem(LARGE_SCALE_ACTUATOR, damper, driver, dt, substeps=substeps)
+    actuator = LARGE_SCALE_ACTUATOR if oil_column_factor == 1.0 else large_scale_actuator(oil_column_factor)
+    ts = MRDamperTransferSystem(actuator, damper, driver, dt, substeps=substeps)
     sx, sf = np.random.SeedSequence(seed).spawn(2)
     return EmulatedSetup(
         ts, dac=Converter(18, 10.0, 0.02), adc_x=Converter(18, 10.0, 0.02),
@@ -527,7 +532,7 @@ def load_record_by_name(name: str, record_dir: str | Path | None = None):
 
 @functools.lru_cache(maxsize=8)
 def identify_damper_actuator_test(dt: float = 1.0 / RATE_HZ, current: float = 0.0, seed: int = 4242,
-                                  duration_s: float = 40.0):
+                                  duration_s: float = 40.0, oil_column_factor: float = 1.0):
     """Identification test of actuator + damper at a constant ``current`` (Phillips & Spencer 2011, §6.2).
 
     Band-limited white noise of 1 mm RMS over 0.1-30 Hz through :func:`damper_setup` (with its
@@ -540,7 +545,7 @@ def identify_damper_actuator_test(dt: float = 1.0 / RATE_HZ, current: float = 0.
     """
     from rths.sites.identification import identify
 
-    setup = damper_setup(dt, seed=seed)
+    setup = damper_setup(dt, seed=seed, oil_column_factor=oil_column_factor)
     setup.transfer_system.set_current_command(current)
     result = identify(setup, dt=dt, signal_kind="blwn", amplitude=1e-3, band_hz=(0.1, 30.0),
                       duration_s=duration_s, orders=(0, 4), fit_band_hz=(0.25, 25.0), seed=seed)
@@ -549,19 +554,22 @@ def identify_damper_actuator_test(dt: float = 1.0 / RATE_HZ, current: float = 0.
 
 
 def identify_damper_actuator(dt: float = 1.0 / RATE_HZ, current: float = 0.0, seed: int = 4242,
-                             duration_s: float = 40.0):
+                             duration_s: float = 40.0, oil_column_factor: float = 1.0):
     """The model identified by :func:`identify_damper_actuator_test`: model-based controllers are
     designed from it, never from the emulator's parameters."""
-    return identify_damper_actuator_test(dt, current, seed, duration_s).model
+    return identify_damper_actuator_test(dt, current, seed, duration_s, oil_column_factor).model
 
 
 def design_actuator_controller(name: str = "model-based-fffb", dt: float = 1.0 / RATE_HZ, *,
-                               model=None, current: float = 1.0, options: dict | None = None):
-    """The actuator's outer-loop controller; model-based ones from :func:`identify_damper_actuator`."""
+                               model=None, current: float = 1.0, options: dict | None = None,
+                               oil_column_factor: float = 1.0):
+    """The actuator's outer-loop controller; model-based ones from :func:`identify_damper_actuator`
+    (of the actuator with ``oil_column_factor``, as :func:`damper_setup`)."""
     from rths.sites.vrths import design_controller
 
     return design_controller(name, dt, model=model, options=options,
-                             identify=lambda step: identify_damper_actuator(step, current))
+                             identify=lambda step: identify_damper_actuator(
+                                 step, current, oil_column_factor=oil_column_factor))
 
 
 def make_law(strategy: str, dt: float, structure: LinearStructure | None = None, *,
@@ -992,6 +1000,75 @@ def _sweep_goals(sweep: dict, names: list[str]) -> dict:
         goals["shaped_below_clipped_same_weight_normalised_peak_drift"][n] = {
             f"{a['q_drift']:g}": bool(b["normalised_peak_drift"] < a["normalised_peak_drift"]) for a, b in zip(c, sh)}
     return goals
+
+
+def oil_column_study(records: dict, factors=(1.0, 10.0), *, rate_hz: float = RATE_HZ, seed: int = 0,
+                     uncontrolled: dict | None = None, done: dict | None = None,
+                     progress: Callable | None = None) -> dict:
+    """Command shaping against the actuator's oil column: the same RTHS with a stiffer column.
+
+    The shaped current changes the damper's force about twice as often and twice as fast as the
+    plain law.  The actuator delivers each change of force ``dF`` by compressing its oil column,
+    which gives the piston a displacement ``dF / k_oil`` (144 kN/mm: 0.07 mm for 10 kN) that its
+    servo-loop only recovers at its own bandwidth.  That is control-structure interaction with a
+    specimen whose force changes by the current, not by the motion, and no identification at a
+    constant current models it.  Each factor in ``factors`` reruns both laws with the actuator's
+    oil column that many times stiffer
+    (:func:`~rths.emulator.damper_transfer_system.large_scale_actuator`; the same servo-valve and
+    servo-loop gain), the actuator's model-based controller identified again on that actuator, so
+    the difference between the factors is the oil column's give alone.
+
+    Parameters
+    ----------
+    records : dict
+        ``{name: GroundMotion}``, already scaled.
+    factors : sequence of float
+        Oil-column factors; 1 is the lab's actuator (the baseline, in the same run).
+    uncontrolled : dict, optional
+        ``{name: peak drifts}`` of the uncontrolled building (computed when absent).
+    done : dict, optional
+        ``{(name, law): metrics}`` of runs made already with the lab's actuator (factor 1).
+
+    Returns
+    -------
+    dict
+        ``{"factors", "oil_column_N_per_m": [...], "records": {name: {factor: {law: {"peak_drift_m",
+        "normalised_peak_drift", "J2", "J2_true"}}}}, "goals": {factor: {name: shaped below
+        clipped}}}``; the factors are keyed as ``"1"``, ``"10"``.
+    """
+    from rths.emulator.damper_transfer_system import large_scale_actuator
+
+    fs = [float(f) for f in factors]
+    if not fs or not all(math.isfinite(f) and f > 0 for f in fs):
+        raise ValueError(f"factors must be positive oil-column factors, got {list(factors)}")
+    dt, done = 1.0 / rate_hz, done or {}
+    out: dict = {"factors": fs, "oil_column_N_per_m": [large_scale_actuator(f).chamber.oil_stiffness for f in fs],
+                 "records": {name: {} for name in records}, "goals": {}}
+    for f in fs:
+        key = f"{f:g}"
+        ctrl = None
+        for name, gm in records.items():
+            unc = np.array((uncontrolled or {}).get(name) or run_uncontrolled(gm, rate_hz=rate_hz).metrics["peak_drift_m"])
+            entry = out["records"][name][key] = {}
+            for law in SHAPING_PAIR:
+                m = done.get((name, law)) if f == 1.0 else None
+                if m is None:
+                    if ctrl is None:
+                        ctrl = design_actuator_controller("model-based-fffb", dt, oil_column_factor=f)
+                    res = run_building(gm, law, rate_hz=rate_hz, controller=ctrl, seed=seed,
+                                       setup=damper_setup(dt, seed, oil_column_factor=f))
+                    m = res.metrics
+                drift = np.array(m["peak_drift_m"])
+                entry[law] = {"void": m["void"], "peak_drift_m": drift.tolist(),
+                              "normalised_peak_drift": float(np.max(drift / unc)),
+                              "J2": m.get("J2"), "J2_true": m.get("J2_true")}
+                if progress is not None:
+                    progress(name, f"{law} oil column x{key}", m)
+            out["goals"].setdefault(key, {})[name] = bool(
+                not any(entry[law]["void"] for law in SHAPING_PAIR)
+                and entry["clipped_optimal_shaped"]["normalised_peak_drift"]
+                < entry["clipped_optimal"]["normalised_peak_drift"])
+    return out
 
 
 def run_mr_damper_benchmark(records=("elcentro", "kobe"), *, scale: float = 0.4, record_dir=None,

@@ -7,7 +7,8 @@ from scipy.integrate import solve_ivp
 
 from rths.emulator import PhysicalTransferSystem, Specimen
 from rths.emulator.damper_transfer_system import (LARGE_SCALE_ACTUATOR, LARGE_SCALE_MOVING_MASS,
-                                                  LARGE_SCALE_ACTUATOR_TF, MRDamperTransferSystem, _rates)
+                                                  LARGE_SCALE_ACTUATOR_TF, MRDamperTransferSystem, _rates,
+                                                  large_scale_actuator)
 from rths.emulator.mr_damper import LARGE_SCALE_DAMPER, LARGE_SCALE_DRIVER
 from rths.emulator.transfer_system import TransferSystem
 
@@ -33,12 +34,15 @@ def test_without_a_damper_it_is_the_physical_transfer_system():
     assert isinstance(ts, TransferSystem)
 
 
-def test_linearised_actuator_is_the_reference_model_with_unit_dc_gain():
-    """Against a rigid, massless specimen the actuator is 1.6e7/((s+151.7)(s^2+250.4s+1.061e5))."""
+@pytest.mark.parametrize("oil_column_factor", [1.0, 10.0])
+def test_linearised_actuator_is_the_reference_model_with_unit_dc_gain(oil_column_factor):
+    """Against a rigid, massless specimen the actuator is 1.6e7/((s+151.7)(s^2+250.4s+1.061e5)),
+    with its oil column stiffened too (the column only gives under a specimen's force)."""
     num, den = LARGE_SCALE_ACTUATOR_TF
     ref = ct.tf(num, den)
     ref = ref / ct.dcgain(ref)
-    lin = PhysicalTransferSystem(LARGE_SCALE_ACTUATOR, DT, Specimen.sdof(1e-6, 0.0, 0.0)).linearised()
+    actuator = large_scale_actuator(oil_column_factor)
+    lin = PhysicalTransferSystem(actuator, DT, Specimen.sdof(1e-6, 0.0, 0.0)).linearised()
     a, b, c, d = lin.continuous_state_space()
     sys = ct.ss(a, b, c[:1], d[:1])
     w = 2 * np.pi * np.array([0.5, 1, 2, 5, 10, 20, 40])
@@ -56,22 +60,34 @@ def _pre_yield_impedance(current):
     return ct.tf([c1 * c0, c1 * alpha * A, 0.0], [c0 + c1, alpha * A])
 
 
-@pytest.mark.parametrize("current", [0.0, 2.5])
-def test_small_amplitude_response_is_the_linearised_csi_model(current):
+def test_stiffer_oil_column_is_a_tenth_of_the_trapped_oil():
+    """k_oil = 4 beta A_p^2 / V_t: 144 kN/mm for 4 l; a tenth of the oil, ten times the column."""
+    lab, stiff = LARGE_SCALE_ACTUATOR, large_scale_actuator(10.0)
+    assert lab.chamber.oil_stiffness == pytest.approx(4 * 1.0e9 * 1.2e-2**2 / 4.0e-3, rel=1e-12)
+    assert stiff.chamber.oil_stiffness == pytest.approx(10 * lab.chamber.oil_stiffness, rel=1e-12)
+    assert stiff.chamber.volume == pytest.approx(lab.chamber.volume / 10, rel=1e-12)
+    assert (stiff.valve, stiff.chamber.piston_area) == (lab.valve, lab.chamber.piston_area)
+    with pytest.raises(ValueError, match="oil_column_factor"):
+        large_scale_actuator(0.0)
+
+
+@pytest.mark.parametrize("current, oil_column_factor", [(0.0, 1.0), (2.5, 1.0), (2.5, 10.0)])
+def test_small_amplitude_response_is_the_linearised_csi_model(current, oil_column_factor):
     """Tiny motions keep the damper pre-yield: the loop is linear and python-control predicts it.
 
     Actuator (benchmark form of the linearised actuator) pushing the moving mass and the damper's
     pre-yield impedance, closed by the servo loop; compared at 2, 5 and 10 Hz with the sine
     response of the nonlinear system (amplitude 5 um, |z| below 3 % of z_u).
     """
-    p = PhysicalTransferSystem(LARGE_SCALE_ACTUATOR, DT, Specimen.sdof(LARGE_SCALE_MOVING_MASS, 0.0, 0.0)).linearised().params[0]
+    actuator = large_scale_actuator(oil_column_factor)
+    p = PhysicalTransferSystem(actuator, DT, Specimen.sdof(LARGE_SCALE_MOVING_MASS, 0.0, 0.0)).linearised().params[0]
     s = ct.tf("s")
     valve = p.a1b0 / (s**2 + p.b1 * s + p.b2)
     chamber = 1 / (s + p.a3)
     load = 1 / (p.me * s**2 + _pre_yield_impedance(current))  # x = load * f_e
     x_per_q = ct.feedback(chamber * load, p.a2 * s)
     model = ct.feedback(p.gain * valve * x_per_q, 1 / p.gain)
-    ts = MRDamperTransferSystem(dt=DT, substeps=8)
+    ts = MRDamperTransferSystem(actuator, dt=DT, substeps=8)
     ts.set_current_command(current)
     amp = 5e-6
     for f_hz in (2.0, 5.0, 10.0):

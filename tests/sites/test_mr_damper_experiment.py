@@ -225,3 +225,30 @@ def test_weight_sweep_chooses_each_law_on_both_records_together():
     assert set(goals["shaped_below_clipped_same_weight_normalised_peak_drift"]["a"]) == {"0.3", "3"}
     with pytest.raises(ValueError, match="q_values"):
         mr.weight_sweep(records, (0.0,), controller=ctrl)
+
+
+def test_oil_column_study_a_stiffer_column_tracks_the_shaped_law_better(tmp_path):
+    """The shaped law's fast force changes cost tracking through the oil column's give, F / k_oil:
+    with a column ten times stiffer (the controller identified again on it) the same RTHS tracks
+    the shaped law better, and a run made already with the lab's actuator is reused, not rerun."""
+    records = {"elcentro": _short_elcentro(6.0).scaled(0.4)}
+    study = mr.oil_column_study(records, (1.0, 10.0))
+    assert study["oil_column_N_per_m"][1] == pytest.approx(10 * study["oil_column_N_per_m"][0])
+    lab, stiff = (study["records"]["elcentro"][key] for key in ("1", "10"))
+    shaped = "clipped_optimal_shaped"
+    assert not lab[shaped]["void"] and not stiff[shaped]["void"]
+    assert stiff[shaped]["J2_true"] < 0.8 * lab[shaped]["J2_true"]
+    for entry in (lab, stiff):
+        for law in mr.SHAPING_PAIR:
+            assert 0 < entry[law]["normalised_peak_drift"] < 1   # the damper reduces the drift
+    assert set(study["goals"]) == {"1", "10"}
+    from rths.analysis.mr_damper_plots import plot_oil_column_study
+
+    png = plot_oil_column_study(study, {"elcentro": {shaped: 0.7}}, tmp_path / "oil.png")
+    assert png.stat().st_size > 10_000
+    done = {("elcentro", law): {"void": False, "peak_drift_m": [1.0, 1.0, 1.0], "J2": 9.0, "J2_true": 9.0}
+            for law in mr.SHAPING_PAIR}
+    again = mr.oil_column_study(records, (1.0,), done=done)
+    assert again["records"]["elcentro"]["1"][shaped]["J2_true"] == 9.0
+    with pytest.raises(ValueError, match="factors"):
+        mr.oil_column_study(records, (0.0,))
