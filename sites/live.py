@@ -170,7 +170,8 @@ class WireTap:
         t_ns = time_ns()
         if isinstance(msg, self._Trial):
             self._xd[msg.k] = msg.xd
-            data = self._encode(0, (0, msg.k, msg.k * self.dt, list(msg.xd), list(msg.vd), list(msg.ad)))
+            data = self._encode(0, (0, msg.k, msg.k * self.dt, list(msg.xd), list(msg.vd), list(msg.ad),
+                                    list(msg.aux) if msg.aux else None))
             self._ch["trial"].base.log(data, t_ns)
         elif isinstance(msg, self._Daq):
             truth = (list(msg.true_x), list(msg.true_f)) if msg.true_x is not None else (None, None)

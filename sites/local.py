@@ -66,6 +66,12 @@ class LocalSite:
         """The command of the last executed step."""
         return self._executed
 
+    @property
+    def auxiliary(self):
+        """The auxiliary command in force at the last executed step (an MR damper's current
+        set-point, A): the last one handed to the setup, which its devices keep; None before any."""
+        return self._aux_now
+
     def reset(self, period: float = 0.0) -> None:
         """Controller and setup at rest; ``period`` > 0 announces a real-time run to the setup."""
         self.controller.reset()
@@ -77,6 +83,7 @@ class LocalSite:
         self._sent = -1       # the step whose command the setup already has
         self._measured = -1   # the last step executed
         self._aux: dict[int, object] = {}   # auxiliary commands by step (trial k + 1 comes before step k runs)
+        self._aux_now = None                # the auxiliary command in force (the devices keep the last one)
 
     def set_trial(self, k: int, xd, vd=None, ad=None, aux=None) -> None:
         self._trials[k] = (xd, vd, ad)
@@ -91,6 +98,7 @@ class LocalSite:
             aux = self._aux.pop(k, None)
             if aux is not None:
                 setup.auxiliary(aux)
+                self._aux_now = aux
         if not self._split:  # the physics is here: command and step at once
             self._executed = u = self._controller_step(*self._trials.pop(k))
             self._xm, self._fm = xm, fm = setup.step(u)

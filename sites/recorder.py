@@ -79,8 +79,9 @@ def _schema(title: str, description: str, props: dict, required=("k", "t")) -> d
 
 #: JSON schema of every stream (channel schema encoding ``jsonschema``)
 SCHEMAS: dict[str, dict] = {
-    "trial": _schema("rths.Trial", "target of step k: desired displacement (m), velocity, acceleration",
-                     {"xd": _ARR, "vd": _ARR, "ad": _ARR}, ("k", "t", "xd")),
+    "trial": _schema("rths.Trial", "target of step k: desired displacement (m), velocity, acceleration; "
+                              "aux: the auxiliary commands in force (an MR damper's current set-point, A)",
+                     {"xd": _ARR, "vd": _ARR, "ad": _ARR, "aux": _ARR}, ("k", "t", "xd")),
     "command": _schema("rths.Command", "actuator command of step k and the tracking error the controller saw",
                        {"ctrl": _ARR, "error": _ARR}, ("k", "t", "ctrl")),
     "daq": _schema("rths.Daq", "measured displacement (m) and force (N) at the end of step k; truth when known",
@@ -163,8 +164,8 @@ def _encode(stream: int, item: tuple) -> bytes:
     k, t = item[1], item[2]
     head = f'{{"k":{int(k)},"t":{_f(t)}'
     if stream == 0:    # trial
-        _, _, _, xd, vd, ad = item
-        return f'{head},"xd":{_a(xd)}{_opt("vd", vd)}{_opt("ad", ad)}}}'.encode()
+        _, _, _, xd, vd, ad, aux = item
+        return f'{head},"xd":{_a(xd)}{_opt("vd", vd)}{_opt("ad", ad)}{_opt("aux", aux)}}}'.encode()
     if stream == 1:    # command
         _, _, _, ctrl, err = item
         return f'{head},"ctrl":{_a(ctrl)}{_opt("error", err)}}}'.encode()
@@ -346,11 +347,13 @@ class Recorder:
         else:
             self.dropped += 1
 
-    def log_trial(self, k: int, t: float, xd, vd=None, ad=None) -> None:
-        """Target of step ``k``: desired displacement (m), velocity (m/s), acceleration (m/s^2)."""
+    def log_trial(self, k: int, t: float, xd, vd=None, ad=None, aux=None) -> None:
+        """Target of step ``k``: desired displacement (m), velocity (m/s), acceleration (m/s^2),
+        and the auxiliary commands in force (``aux``: an MR damper's current set-point, A)."""
         if len(self._q) < self._room:
             self._q.append((0, k, t, xd.tolist() if type(xd) is _ND else xd,
-                            vd.tolist() if type(vd) is _ND else vd, ad.tolist() if type(ad) is _ND else ad))
+                            vd.tolist() if type(vd) is _ND else vd, ad.tolist() if type(ad) is _ND else ad,
+                            aux.tolist() if type(aux) is _ND else aux))
         else:
             self.dropped += 1
 

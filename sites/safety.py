@@ -170,6 +170,11 @@ class SafetySupervisor:
         return self.local.command
 
     @property
+    def auxiliary(self):
+        """The auxiliary command in force at the last executed step (the supervised site's)."""
+        return getattr(self.local, "auxiliary", None)
+
+    @property
     def late(self) -> bool:
         return self.local.late
 

@@ -113,6 +113,13 @@ def test_lockstep_over_zenoh_equals_the_one_process_experiment(tmp_path, model):
     assert crit["normalised_peak_drift"] == pytest.approx(mr.normalised_peak_drift(entry, "clipped_optimal_shaped"),
                                                           rel=1e-9)
     assert summary["actuators"] and (Path(summary["run_dir"]) / "numerical.mcap").is_file()
+    # the lab's recording has the set-point in force at every step: the law's, step for step
+    from rths.analysis.recording import read_recording
+
+    trial = read_recording(Path(summary["run_dir"])).sites["experimental"].stream("trial")
+    m = local.current_command.size
+    assert trial["aux"].shape[1] == 1 and np.count_nonzero(local.current_command[:m]) > 50
+    np.testing.assert_allclose(trial["aux"][:m, 0], local.current_command, rtol=1e-12, atol=1e-12)
 
 
 def test_over_can_the_driver_node_takes_the_setpoints_from_the_link(tmp_path, model):
