@@ -323,6 +323,9 @@ class ActorSite:
         gen = cta.generator
         queued = 0        # the newest target handed to the generator
         published = -1    # the newest daq sent
+        # the newest target's auxiliary command (a damper's current set-point), handed to the
+        # devices with the first period that moves toward that target
+        aux = np.array(first.aux) if first.aux else None
         clock.start()
         rep.clock_t0_unix = clock.first_tick_unix()
         j = 0
@@ -330,7 +333,10 @@ class ActorSite:
             self._drain(queued + 1)
             while queued + 1 in self._trials:
                 queued += 1
-                gen.push(_values(self._trials.pop(queued), one)[0])
+                trial = self._trials.pop(queued)
+                gen.push(_values(trial, one)[0])
+                if trial.aux:
+                    aux = np.array(trial.aux)
             if queued == n_steps - 1 and gen.pending == 0 and gen.step_index == queued and gen.target_reached:
                 queued += 1
                 gen.push(gen.command)      # the last step: hold at the last target for one more step
@@ -340,7 +346,8 @@ class ActorSite:
                                                     "the numerical site is gone or the link is cut")
                 break
             vd, ad = (gen.velocity, gen.acceleration) if j else (0.0 * x0, 0.0 * x0)
-            local.set_trial(j, cmd, vd, ad)
+            local.set_trial(j, cmd, vd, ad, aux)
+            aux = None
             late_s = clock.wait(j)
             lateness.append(late_s)
             xm, fm = local.get_daq(j, clock.deadline())

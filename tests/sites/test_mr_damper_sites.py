@@ -135,3 +135,24 @@ def test_over_can_the_driver_node_takes_the_setpoints_from_the_link(tmp_path, mo
     ctrl = mr.design_actuator_controller("model-based-fffb", DT, model=model)
     off = mr.run_building(_record(SECONDS), "passive_off", controller=ctrl, seed=0)
     assert off.metrics["peak_drift_m"][0] > 1.1 * summary["criteria"]["peak_drift_m"][0]
+
+
+def test_continuous_testing_hands_the_damper_its_current(tmp_path, model):
+    """Continuous testing (the lab's clock paced by the data) carries each trial's current set-point
+    to the damper too: passive-on, 1 s in real time, the lab's recording holds the rated 2.5 A in
+    force at every step it published."""
+    text = _definition(tmp_path, model, law="passive-on", shaping=False, name="mrd-cont").read_text()
+    text = text.replace('mode = "lockstep"', 'mode = "realtime"').replace(f"duration_s = {SECONDS}", "duration_s = 1.0")
+    path = tmp_path / "mrd-cont.toml"
+    path.write_text(text)
+    out = tmp_path / "cont.json"
+    code = main(["run", str(path), "--runs-dir", str(tmp_path / "runs"), "--json", str(out), "--quiet",
+                 "--policy", "continuous"])
+    summary = json.loads(out.read_text())
+    assert code == 0 and summary["state"] == "completed", summary["reason"]
+    assert summary["loop"]["policy"] == "continuous"
+    from rths.analysis.recording import read_recording
+
+    trial = read_recording(Path(summary["run_dir"])).sites["experimental"].stream("trial")
+    assert trial["k"].size == 1024
+    np.testing.assert_array_equal(trial["aux"][:, 0], 2.5)
