@@ -306,6 +306,9 @@ def open_can_setup(url: str, *, config=None, node_ids: Sequence[int] | None = No
     with ExitStack() as stack:
         bus = stack.enter_context(open_bus(url))
         master = CanMaster(bus, ids, heartbeat_timeout=heartbeat_timeout, tpdo_timeout=tpdo_timeout)
+        # a refusal or a failed start stops the master's notifier before its bus closes (its
+        # reader thread would otherwise die on the closed socket)
+        stack.callback(master.close)
         driver = None
         if driver_node is not None:
             from rths.bus.current_driver import CurrentDriverClient
