@@ -361,7 +361,11 @@ class ActorSite:
                 if self._publish(published, cmd, vd, ad, xm, fm, False, late_s, realtime=True):
                     break
             elif local.void:
-                rep.state, rep.reason = "void", local.void_reason
+                # between targets: the step the numerical site awaits gets the void measurement,
+                # so it stops with the lab's reason instead of waiting for a silent link
+                published += 1
+                rep.xd.append(cmd)
+                self._publish(published, cmd, vd, ad, xm, fm, False, late_s, realtime=True)   # sets the state
                 break
         rep.steps = published + 1
         rep.predicted_steps = gen.extrapolated_ticks

@@ -83,3 +83,43 @@ def test_predicted_identifies_the_lab_for_a_controller_without_a_model(tmp_path)
     assert code == 0 and summary["state"] == "completed", summary["reason"]
     # a model ran (the first second barely moves: its force is mostly sensor noise)
     assert 0.0 < summary["loop"]["smith_model_error"] < 0.5
+
+
+MULTIRATE = """
+[test]
+name = "{name}"
+mode = "realtime"
+rate_hz = 512
+duration_s = 4
+
+[controller]
+name = "pi-lead"
+
+[experimental]
+setup = "emulated"
+actuator_rate_hz = 1024
+stroke_m = {stroke}
+
+[link]
+probes = 50
+"""
+
+
+def test_a_multi_rate_lab_that_stops_between_targets_tells_the_numerical_site(tmp_path):
+    """Continuous testing at two actuator periods per step: a lab that stops between two targets
+    (here its stroke interlock, 0.3 mm against El Centro's motion) sends the step the numerical
+    site awaits with its reason.  It used to stop silently, and the numerical site waited out the
+    link timeout and reported a silent link."""
+    import time
+
+    path = tmp_path / "mr.toml"
+    path.write_text(MULTIRATE.format(name="mr", stroke=3e-4))
+    out = tmp_path / "mr.json"
+    t0 = time.monotonic()
+    code = main(["run", str(path), "--runs-dir", str(tmp_path / "runs"), "--json", str(out), "--quiet"])
+    summary = json.loads(out.read_text())
+    assert code == 1 and summary["state"] in ("aborted", "void"), summary
+    assert summary["loop"]["policy"] == "continuous"
+    reason = summary["reason"]   # the target interlock's, or the actuator's own stroke limit's
+    assert "silent" not in reason and ("limit 0.0003 m" in reason or "limit 0.3 mm" in reason), reason
+    assert time.monotonic() - t0 < 30
