@@ -259,11 +259,9 @@ def plot_all(result: dict, histories: dict, prefix) -> list[Path]:
     if "weight_sweep" in result:
         paths.append(plot_weight_sweep(result["weight_sweep"], f"{prefix}_weight_sweep.png"))
     if "oil_column_study" in result:
-        ideal = {}
-        for name, entry in result["records"].items():
-            unc = np.array(entry["uncontrolled"]["peak_drift_m"]) if "uncontrolled" in entry else None
-            for law, m in entry.items():
-                if unc is not None and isinstance(m, dict) and m.get("ideal_actuator"):
-                    ideal.setdefault(name, {})[law] = float(np.max(np.array(m["ideal_actuator"]["peak_drift_m"]) / unc))
+        from rths.sites.experiments.mr_damper import ideal_normalised_peak_drift
+
+        ideal = {name: {law: v for law in entry if (v := ideal_normalised_peak_drift(entry, law)) is not None}
+                 for name, entry in result["records"].items()}
         paths.append(plot_oil_column_study(result["oil_column_study"], ideal, f"{prefix}_oil_column.png"))
     return paths

@@ -518,7 +518,7 @@ class ActorSite:
     def _record(self, k, realtime, lateness, xd, vd, ad, xm, fm, predicted) -> None:
         rec, dt = self.recorder, self.dt
         t = k * dt
-        rec.log_trial(k, t, xd, vd, ad, getattr(self.local, "auxiliary", None))
+        rec.log_trial(k, t, xd, vd, ad, self.local.auxiliary)
         rec.log_command(k, t, self.local.command)
         truth = self.local.truth()
         if truth is None:

@@ -172,7 +172,7 @@ class SafetySupervisor:
     @property
     def auxiliary(self):
         """The auxiliary command in force at the last executed step (the supervised site's)."""
-        return getattr(self.local, "auxiliary", None)
+        return self.local.auxiliary
 
     @property
     def late(self) -> bool:

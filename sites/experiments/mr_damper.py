@@ -84,6 +84,7 @@ __all__ = [
     "identify_damper_actuator_test", "normalised_peak_drift", "benchmark_command", "format_table",
     "damper_host_config", "open_damper_can_setup", "shaping_diagnostics", "weight_sweep",
     "numerical_model", "lab_setup", "lab_host_config", "driver_of", "strategy_of", "oil_column_study",
+    "ideal_normalised_peak_drift",
 ]
 
 #: Loop rate of the MR damper experiments (Hz).
@@ -885,6 +886,15 @@ def normalised_peak_drift(entry: dict, strategy: str) -> float | None:
     return float(np.max(np.array(entry[strategy]["peak_drift_m"]) / np.array(entry["uncontrolled"]["peak_drift_m"])))
 
 
+def ideal_normalised_peak_drift(entry: dict, strategy: str) -> float | None:
+    """:func:`normalised_peak_drift` of the ideal-actuator reference of ``strategy`` (the
+    building and damper without the RTHS's actuator); None where it did not run."""
+    ideal = entry.get(strategy, {}).get("ideal_actuator")
+    if ideal is None or "uncontrolled" not in entry:
+        return None
+    return float(np.max(np.array(ideal["peak_drift_m"]) / np.array(entry["uncontrolled"]["peak_drift_m"])))
+
+
 def _goals(records: dict) -> dict:
     """The issue's goals per record: semi-active below passive-off at every storey; command shaping
     below plain clipped-optimal, at every storey and on :func:`normalised_peak_drift`; the latter
@@ -906,10 +916,8 @@ def _goals(records: dict) -> dict:
             na, nb = normalised_peak_drift(entry, "clipped_optimal_shaped"), normalised_peak_drift(entry, "clipped_optimal")
             if na is not None and nb is not None:
                 out["shaped_below_clipped_normalised_peak_drift"][name] = bool(na < nb)
-            ideal = [entry[s].get("ideal_actuator") for s in SHAPING_PAIR]
-            if all(ideal) and "uncontrolled" in entry:
-                unc = np.array(entry["uncontrolled"]["peak_drift_m"])
-                ic, ish = (float(np.max(np.array(i["peak_drift_m"]) / unc)) for i in ideal)
+            ic, ish = (ideal_normalised_peak_drift(entry, s) for s in SHAPING_PAIR)
+            if ic is not None and ish is not None:
                 out["shaped_below_clipped_normalised_peak_drift_ideal_actuator"][name] = bool(ish < ic)
     return out
 
@@ -1044,11 +1052,12 @@ def oil_column_study(records: dict, factors=(1.0, 10.0), *, rate_hz: float = RAT
     dt, done = 1.0 / rate_hz, done or {}
     out: dict = {"factors": fs, "oil_column_N_per_m": [large_scale_actuator(f).chamber.oil_stiffness for f in fs],
                  "records": {name: {} for name in records}, "goals": {}}
+    unc = {name: np.array((uncontrolled or {}).get(name) or run_uncontrolled(gm, rate_hz=rate_hz).metrics["peak_drift_m"])
+           for name, gm in records.items()}
     for f in fs:
         key = f"{f:g}"
         ctrl = None
         for name, gm in records.items():
-            unc = np.array((uncontrolled or {}).get(name) or run_uncontrolled(gm, rate_hz=rate_hz).metrics["peak_drift_m"])
             entry = out["records"][name][key] = {}
             for law in SHAPING_PAIR:
                 m = done.get((name, law)) if f == 1.0 else None
@@ -1060,7 +1069,7 @@ def oil_column_study(records: dict, factors=(1.0, 10.0), *, rate_hz: float = RAT
                     m = res.metrics
                 drift = np.array(m["peak_drift_m"])
                 entry[law] = {"void": m["void"], "peak_drift_m": drift.tolist(),
-                              "normalised_peak_drift": float(np.max(drift / unc)),
+                              "normalised_peak_drift": float(np.max(drift / unc[name])),
                               "J2": m.get("J2"), "J2_true": m.get("J2_true")}
                 if progress is not None:
                     progress(name, f"{law} oil column x{key}", m)
