@@ -116,19 +116,31 @@ def benchmark_records(names: str, record_dir: str, script: str) -> list[str] | N
     return records
 
 
+def positive_floats(text: str) -> list[float]:
+    """A comma-separated list of positive numbers (empty: none), as an argparse ``type``: a bad
+    entry is argparse's one-line error and exit 2, before any run starts."""
+    try:
+        values = [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a comma-separated list of numbers") from None
+    if not all(v > 0 and np.isfinite(v) for v in values):
+        raise argparse.ArgumentTypeError(f"{text!r}: every value must be a positive number")
+    return values
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--record-dir", default=str(DEFAULT_DIR))
     ap.add_argument("--records", default="elcentro,kobe")
     ap.add_argument("--scale", type=float, default=0.4)
     ap.add_argument("--seeds", type=int, default=3, help="noise seeds for the shaping comparison (>= 1)")
-    ap.add_argument("--weights", default="0.1,0.3,1,3,10,30",
+    ap.add_argument("--weights", type=positive_floats, default="0.1,0.3,1,3,10,30",
                     help="LQR drift weights of the shaping comparison (comma-separated; empty: skip)")
-    ap.add_argument("--oil-column", default="10",
+    ap.add_argument("--oil-column", type=positive_floats, default="10",
                     help="oil-column stiffening factors of the shaping comparison (comma-separated; the "
                          "lab's actuator, 1, is the baseline; empty: skip)")
     ap.add_argument("--out", default=str(HERE / "results" / "mr_damper.json"))
-    ap.add_argument("--driver-sweep", metavar="TAUS",
+    ap.add_argument("--driver-sweep", metavar="TAUS", type=positive_floats,
                     help="only compare clipped-optimal with and without shaping for these driver time "
                          "constants (s, comma-separated); writes mr_damper_driver_sweep.json")
     args = ap.parse_args(argv)
@@ -136,8 +148,7 @@ def main(argv=None) -> int:
     if records is None:
         return 2
     if args.driver_sweep:
-        taus = [float(t) for t in args.driver_sweep.split(",") if t]
-        return driver_sweep(records, args.record_dir, args.scale, taus,
+        return driver_sweep(records, args.record_dir, args.scale, args.driver_sweep,
                             Path(args.out).with_name("mr_damper_driver_sweep.json"))
     histories = {}
     t0 = time.perf_counter()
@@ -167,22 +178,19 @@ def main(argv=None) -> int:
                 row["shaped_below_clipped_every_storey"] = bool(np.all(a < b))
                 row["shaped_below_clipped_normalised_peak_drift"] = bool(np.max(a / unc) < np.max(b / unc))
         result["seed_spread"] = spread
-    weights = [float(q) for q in args.weights.split(",") if q.strip()]
-    if weights:
+    # the studies below rerun the shaping pair on the same records against the same baselines
+    gms = {name: mr.load_record_by_name(name, args.record_dir).scaled(args.scale) for name in records}
+    unc = {name: result["records"][name]["uncontrolled"]["peak_drift_m"] for name in records}
+    if args.weights:
         ctrl = mr.design_actuator_controller("model-based-fffb", 1.0 / mr.RATE_HZ)
-        gms = {name: mr.load_record_by_name(name, args.record_dir).scaled(args.scale) for name in records}
-        unc = {name: result["records"][name]["uncontrolled"]["peak_drift_m"] for name in records}
         done = {(name, law, 1.0): result["records"][name][law] for name in records for law in mr.SHAPING_PAIR}
-        sweep = mr.weight_sweep(gms, weights, controller=ctrl, uncontrolled=unc, done=done, progress=progress)
+        sweep = mr.weight_sweep(gms, args.weights, controller=ctrl, uncontrolled=unc, done=done, progress=progress)
         result["weight_sweep"] = sweep
         result["goals"].update(sweep["goals"])
-    factors = [float(f) for f in args.oil_column.split(",") if f.strip()]
-    if factors:
-        gms = {name: mr.load_record_by_name(name, args.record_dir).scaled(args.scale) for name in records}
-        unc = {name: result["records"][name]["uncontrolled"]["peak_drift_m"] for name in records}
+    if args.oil_column:
         done = {(name, law): result["records"][name][law] for name in records for law in mr.SHAPING_PAIR}
-        study = mr.oil_column_study(gms, [1.0] + [f for f in factors if f != 1.0], uncontrolled=unc, done=done,
-                                    progress=progress)
+        study = mr.oil_column_study(gms, [1.0] + [f for f in args.oil_column if f != 1.0], uncontrolled=unc,
+                                    done=done, progress=progress)
         result["oil_column_study"] = study
         for key, goal in study["goals"].items():
             if key != "1":
