@@ -4,11 +4,15 @@ Subpackages
 -----------
 structures   Linear and hysteretic MDOF models, partitioning, integrators, ground motions.
 emulator     Physics of the lab: servo-hydraulic transfer system with control-structure
-             interaction, sensors and converters, limits.
-controllers  Outer-loop actuator control and delay compensation.
+             interaction, sensors and converters, limits; the CAN nodes and their host process.
 bus          The wire: CAN (CANopen) and zenoh.
-sites        The processes users launch, the in-process lockstep loop and the ``rths`` CLI.
-analysis     Evaluation criteria, frequency response, plots.
+identification  The transfer system's model from measured data: frequency responses and fits.
+controllers  Outer-loop actuator control and delay compensation.
+analysis     Evaluation criteria, recordings read back, stability, plots.
+config       Test definitions, read and validated in one place.
+sites        The hybrid loop and the processes users launch (loop, lab, recording, distributed).
+experiments  The benchmark and the seed's experiments (MR damper, multi-actuator, shake table).
+cli          The ``rths`` command line.
 """
 
 __version__ = "0.1.0"

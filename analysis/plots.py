@@ -37,7 +37,7 @@ def plot_identification(result, path, *, f_max_hz: float | None = None) -> Path:
 
     Parameters
     ----------
-    result : rths.controllers.identification.IdentificationResult
+    result : rths.identification.siso.IdentificationResult
     path : str or Path
         PNG file to write.
     f_max_hz : float, optional
@@ -84,7 +84,7 @@ def plot_tracking(t, xd, xm, fr, path, *, title: str = "Tracking test", band_hz=
     ----------
     t, xd, xm : array_like
         Time (s) and desired/measured displacement (m).
-    fr : rths.analysis.frequency_response.FrequencyResponse
+    fr : rths.identification.frequency_response.FrequencyResponse
         Tracking response ``x_m / x_d``.
     path : str or Path
         PNG file to write.

@@ -1,6 +1,6 @@
 """Reading rths recordings back: per-site arrays by step index, merged sites, recomputed criteria.
 
-A run leaves one MCAP file per site (written by :class:`rths.sites.recorder.Recorder`, topics
+A run leaves one MCAP file per site (written by :class:`rths.sites.recording.recorder.Recorder`, topics
 ``/rths/<site>/<stream>``).  :func:`read_recording` turns a file, or a run directory of them,
 into numpy arrays per stream and field, indexed by the step index ``k`` that every message
 carries.  A file without its footer (a site killed with -9) is read sequentially and every
@@ -14,9 +14,9 @@ the experimental site's ``daq`` stream, the hybrid and reference responses from 
 site's ``response`` stream, the sensor error from the recorded truth when an emulator knew it.
 
 Timing: ``daq`` of step ``k`` is measured at the end of step ``k`` (``t_k+1``), as
-:meth:`rths.sites.base.ExperimentalSite.get_daq` returns it, so the measurement the loop compares
+:meth:`rths.sites.loop.base.ExperimentalSite.get_daq` returns it, so the measurement the loop compares
 with the trial of step ``k`` is ``daq`` of step ``k - 1`` (and the rest state, zero, at ``k = 0``),
-the convention of :mod:`rths.sites.hybrid` and of the benchmark's Simulink model.
+the convention of :mod:`rths.sites.loop.hybrid` and of the benchmark's Simulink model.
 """
 
 from __future__ import annotations
@@ -443,7 +443,7 @@ def criteria_from_recording(rec: Recording | str | Path, *, numerical: str | Non
     Returns
     -------
     dict
-        What :func:`rths.sites.vrths.run_case` reports: ``J1``-``J9`` (J1 in ms, the others in
+        What :func:`rths.experiments.vrths.run_case` reports: ``J1``-``J9`` (J1 in ms, the others in
         percent; Silva et al. 2020 as the benchmark's released code numbers them), ``J2_floor``
         when the truth was recorded, any further criterion :func:`rths.analysis.criteria.evaluate`
         computes from the truth, ``peak_force_N`` and ``void`` (criteria None when void).  Without

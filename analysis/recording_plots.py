@@ -1,6 +1,6 @@
 """Figures of a recorded run: tracking, error, hysteresis, tracking frequency response, loop timing.
 
-Computation stays in :mod:`rths.analysis.recording` and :mod:`rths.analysis.frequency_response`;
+Computation stays in :mod:`rths.analysis.recording` and :mod:`rths.identification.frequency_response`;
 each function here takes the loop's arrays (:func:`rths.analysis.recording.loop_arrays`) or a
 site's timing stream and writes one PNG with the helpers of :mod:`rths.analysis.plots`.
 """
@@ -62,7 +62,7 @@ def plot_hysteresis(a: dict, path) -> Path:
 
 def plot_tracking_response(a: dict, path, band_hz=(0.1, 30.0)) -> Path:
     """Tracking frequency response ``x_m / x_d`` (H1 estimate, Phillips & Spencer 2011 §6.4)."""
-    from rths.analysis.frequency_response import equivalent_delay, tracking_response
+    from rths.identification.frequency_response import equivalent_delay, tracking_response
 
     fs = 1.0 / a["dt"]
     n = a["xd"].size

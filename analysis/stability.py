@@ -129,7 +129,7 @@ def _controller_parts(controller):
 
 def _plant_responses(plant):
     """``(G_x, G_f)``: command to displacement and to force, vectorised over ``s``."""
-    from rths.controllers.identification import IdentifiedModel
+    from rths.identification.siso import IdentifiedModel
     from rths.emulator.transfer_system import LinearTransferSystem, ServoHydraulicParams
 
     if isinstance(plant, IdentifiedModel):

@@ -1,10 +1,10 @@
 """The controller comparison as a campaign, timed against the serial loop in the same run.
 
 Runs ``examples/campaign_controller_comparison.toml`` (every controller x the benchmark's 3
-records x 4 cases x 21 plants) with :func:`rths.sites.campaign.execute` on ``--workers`` Dask
+records x 4 cases x 21 plants) with :func:`rths.experiments.campaign.execute` on ``--workers`` Dask
 workers, writes its results as ``rths campaign --json/--table`` would
 (``bench/results/campaign_controller_comparison.json`` and ``.md``), then runs a sample of the
-same runs through the serial loop (:func:`rths.sites.vrths.run_case`: for every controller and
+same runs through the serial loop (:func:`rths.experiments.vrths.run_case`: for every controller and
 record, ``--sample`` runs spread over its cases and plants), checks their criteria against the
 campaign's, and extrapolates the serial campaign's time from them (a run's time depends on its
 controller and its record's length, so each group's mean serves that group's runs).  Writes
@@ -39,8 +39,8 @@ def main(argv=None) -> int:
     from tqdm import tqdm
 
     from rths.emulator import BENCHMARK_PARAMS, perturbed_set
-    from rths.sites import campaign as camp
-    from rths.sites.vrths import run_case
+    from rths.experiments import campaign as camp
+    from rths.experiments.vrths import run_case
 
     if args.records_dir:
         import tomllib

@@ -6,9 +6,9 @@ benchmark's El Centro record x0.4 (the built-in El Centro 1940 record when
 ``/work/shared/data/vrths-benchmark`` is absent), RK4 at 4096 Hz, noise and quantisation on.
 Measured side by side:
 
-* serial: :func:`rths.sites.vrths.run_case` run after run (today's loop); with
+* serial: :func:`rths.experiments.vrths.run_case` run after run (today's loop); with
   ``--serial-runs N`` only N of the 84 runs are timed and the campaign time is extrapolated;
-* batched: :func:`rths.sites.vrths_batch.run_benchmark_batch`, all 84 runs in one loop (building
+* batched: :func:`rths.experiments.vrths_batch.run_benchmark_batch`, all 84 runs in one loop (building
   the setups and references included);
 * python-control: :func:`control.forced_response` of the same loop as one LTI system (the fixed
   design, ``adapt=False``, noise and quantisation off: the loop is then LTI) for one run of the
@@ -70,7 +70,7 @@ def forced_response_per_run(record, model, dt, repeats: int = 3) -> dict:
     the lockstep loop with the same design, noise and quantisation off."""
     from rths.analysis import lti
     from rths.emulator import BENCHMARK_PARAMS
-    from rths.sites.vrths import design_controller, run_case
+    from rths.experiments.vrths import design_controller, run_case
     from rths.structures.benchmark import vrths_case
 
     ctrl = design_controller(CONTROLLER, dt, model=model, options={"adapt": False})
@@ -115,8 +115,8 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
 
     from rths.emulator import BENCHMARK_PARAMS, perturbed_set
-    from rths.sites.vrths import design_controller, identify_nominal, run_case
-    from rths.sites.vrths_batch import BenchmarkRun, run_benchmark_batch
+    from rths.experiments.vrths import design_controller, identify_nominal, run_case
+    from rths.experiments.vrths_batch import BenchmarkRun, run_benchmark_batch
     from rths.structures.ground_motion import elcentro, load_record
 
     dt = 1.0 / RATE

@@ -25,7 +25,7 @@ HERE = Path(__file__).resolve().parent
 def campaign(seconds: float, batch: int, tmp: Path):
     import numpy as np
 
-    from rths.sites.campaign import parse_campaign
+    from rths.experiments.campaign import parse_campaign
     from rths.structures.ground_motion import elcentro
 
     gm = elcentro()
@@ -49,7 +49,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=str(HERE / "results" / "campaign_workers.json"))
     args = ap.parse_args(argv)
 
-    from rths.sites import campaign as camp
+    from rths.experiments import campaign as camp
 
     with tempfile.TemporaryDirectory() as tmp:
         c = campaign(args.seconds, args.batch, Path(tmp))

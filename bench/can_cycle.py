@@ -118,9 +118,9 @@ def realtime(url: str, seconds: float, rate: float, fifo: int = 0, pin: bool = F
     """The real-time CAN cycle through the hybrid loop: a 1 Hz, 1 mm sine of set-points at ``rate``,
     paced by its Periodic clock, the emulator in its own process."""
     from rths.controllers.basic import NoCompensation
-    from rths.sites.can_setup import open_can_setup
-    from rths.sites.hybrid import Periodic, run_hybrid
-    from rths.sites.local import LocalSite
+    from rths.sites.lab.can_setup import open_can_setup
+    from rths.sites.loop.hybrid import Periodic, run_hybrid
+    from rths.sites.loop.local import LocalSite
     from rths.structures.substructure import PrescribedTrajectory
 
     cycles = int(round(seconds * rate))
@@ -156,7 +156,7 @@ def realtime(url: str, seconds: float, rate: float, fifo: int = 0, pin: bool = F
 
 
 def lockstep(url: str, steps: int) -> float:
-    from rths.sites.can_setup import open_can_setup
+    from rths.sites.lab.can_setup import open_can_setup
 
     with open_can_setup(url) as setup:
         u = 1e-3 * np.sin(2 * np.pi * np.arange(steps) / 4096)

@@ -4,7 +4,7 @@ Four cases; the benchmark's El Centro, Kobe and Morgan Hill records from
 ``/work/shared/data/vrths-benchmark`` (the built-in El Centro 1940 record when that folder is
 absent), scale 0.4; the nominal plant and ``--perturbed N`` perturbed plants per case
 (``rths.emulator.perturbed_set``).  Runs go through the lead's runner
-(:func:`rths.sites.vrths.run_case`, :func:`rths.sites.vrths.design_controller`).  Model-based and
+(:func:`rths.experiments.vrths.run_case`, :func:`rths.experiments.vrths.design_controller`).  Model-based and
 adaptive controllers get one model identified from the nominal emulated plant (with its sensor
 noise), and one design serves every case and every perturbed plant.
 
@@ -80,7 +80,7 @@ def case_options(name, case, dt):
 def run_controller(name, records, cases, n_perturbed, model, seed, scale, bar=None, options=None):
     """All runs of one controller: {record: {case: {"nominal": crit, "perturbed": [crit]}}}."""
     from rths.emulator import BENCHMARK_PARAMS, perturbed_set
-    from rths.sites.vrths import design_controller, run_case
+    from rths.experiments.vrths import design_controller, run_case
 
     dt = 1.0 / 4096
     t0 = time.perf_counter()
@@ -293,15 +293,15 @@ def goal_figure(entry: dict, path):
 def stroke_figure(record, rname: str, case: int, model, path, scale: float = 0.4):
     """Why a run is void: the reference floor-1 displacement against the +/-7 mm stroke.
 
-    Plots the exact reference response (``rths.sites.tracking``'s ``record`` trajectory) and the
+    Plots the exact reference response (``rths.sites.lab.tracking``'s ``record`` trajectory) and the
     measured displacement of the nominal model-based-fffb run.  The stroke limit applies to the
     actuator's true displacement, which follows the *hybrid* response, not the reference: a
     reference beyond the stroke voids an accurate controller, while a controller that distorts
     the response (a lead adds damping to it) may stay inside the stroke.
     """
     from rths.analysis.plots import _figure, save_figure
-    from rths.sites.tracking import trajectory
-    from rths.sites.vrths import design_controller, run_case
+    from rths.sites.lab.tracking import trajectory
+    from rths.experiments.vrths import design_controller, run_case
 
     dt = 1.0 / 4096
     scaled = record.scaled(scale)
@@ -357,8 +357,8 @@ def main(argv=None) -> int:
     from tqdm import tqdm
 
     from rths.controllers.base import CONTROLLERS, available
-    from rths.controllers.identification import IdentifiedModel
-    from rths.sites.identification import identify_benchmark_plant
+    from rths.identification.siso import IdentifiedModel
+    from rths.sites.lab.identification import identify_benchmark_plant
 
     out_dir = Path(args.out)
     out_dir.mkdir(parents=True, exist_ok=True)

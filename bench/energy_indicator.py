@@ -31,7 +31,7 @@ import numpy as np
 from rths.analysis.energy import (DEFAULT_MIN_ENERGY, DEFAULT_THRESHOLD, DEFAULT_WINDOW, EnergyIndicator,
                                   critical_loss_factor, interface_energy)
 from rths.emulator import BENCHMARK_PARAMS
-from rths.sites.vrths import design_controller, run_case
+from rths.experiments.vrths import design_controller, run_case
 from rths.structures.benchmark import vrths_case
 from rths.structures.ground_motion import elcentro, read_csv
 

@@ -26,7 +26,7 @@ import time
 from pathlib import Path
 
 from rths.analysis.recording import read_site
-from rths.sites.faults import SCENARIOS
+from rths.sites.lab.faults import SCENARIOS
 
 OUT = Path(__file__).resolve().parent / "results"
 
@@ -54,7 +54,7 @@ def run_scenario(scenario: str, at: float, workdir: Path, *, realtime: bool = Fa
     out = workdir / f"{slug}.json"
     runs = workdir / "runs"
     t0 = time.monotonic()
-    proc = subprocess.run([sys.executable, "-m", "rths.sites", "run", str(test), "--inject", f"{scenario}@{at}",
+    proc = subprocess.run([sys.executable, "-m", "rths", "run", str(test), "--inject", f"{scenario}@{at}",
                            "--runs-dir", str(runs), "--json", str(out), "--quiet"],
                           capture_output=True, text=True, timeout=300)
     wall = time.monotonic() - t0

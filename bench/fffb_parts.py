@@ -51,7 +51,7 @@ def design_trajectory(seconds: float = 40.0, rms: float = 0.5e-3, seed: int = 20
     Followed by 6 s of rest, so that the response has died out and the prediction's periodic
     extension is exact.
     """
-    from rths.controllers.identification import band_limited_white_noise
+    from rths.identification.siso import band_limited_white_noise
     from rths.structures.benchmark import vrths_case
     from rths.structures.response import exact_response
 
@@ -139,11 +139,11 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=str(RESULTS))
     args = ap.parse_args(argv)
 
-    from rths.controllers.identification import IdentifiedModel
+    from rths.identification.siso import IdentifiedModel
     from rths.controllers.model_based import ModelBasedFFFB
     from rths.controllers.robust import physical_parameters, robust_lqg_design
     from rths.emulator import BENCHMARK_PARAMS, perturbed_set
-    from rths.sites.vrths import run_case
+    from rths.experiments.vrths import run_case
     from rths.structures.ground_motion import load_record
 
     t0 = time.perf_counter()

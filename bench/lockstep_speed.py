@@ -27,7 +27,7 @@ import numpy as np
 from rths.analysis import lti
 from rths.controllers import make_controller
 from rths.emulator import BENCHMARK_PARAMS
-from rths.sites.vrths import default_setup, run_case
+from rths.experiments.vrths import default_setup, run_case
 from rths.structures.benchmark import vrths_case
 from rths.structures.ground_motion import GroundMotion, elcentro
 from rths.structures.integrators import make_integrator

@@ -1,6 +1,6 @@
 """Benchmark case 1 over long links: the pre-test check and the three time-scale policies.
 
-In-process simulations of the link (:mod:`rths.sites.link_sim`): the WAN model's delay
+In-process simulations of the link (:mod:`rths.sites.loop.link_sim`): the WAN model's delay
 distributions applied to every message in a simulated clock, not real sockets.  For El Centro
 x0.4 (the benchmark's own record), the ``model-based-fffb`` controller designed from an
 identified model, and links of 5, 20 +/- 2, 60 +/- 10 and 150 +/- 30 ms of *round trip*
@@ -41,13 +41,13 @@ from rths.analysis.stability import (critical_delay, discrete_critical_delay, pa
 from rths.emulator import BENCHMARK_PARAMS
 from rths.emulator.setup import benchmark_setup
 from rths.emulator.transfer_system import LinearTransferSystem
-from rths.sites.link_sim import (continuous_pace, probe_round_trip, simulate_continuous, simulate_predicted,
+from rths.sites.loop.link_sim import (continuous_pace, probe_round_trip, simulate_continuous, simulate_predicted,
                                  simulate_realtime)
-from rths.sites.hybrid import run_hybrid
-from rths.sites.local import LocalSite
-from rths.sites.timescale import ModelLab, ModelPlant
-from rths.sites.vrths import design_controller, identify_nominal, reference_response
-from rths.sites.wan import WanProfile
+from rths.sites.loop.hybrid import run_hybrid
+from rths.sites.loop.local import LocalSite
+from rths.sites.loop.timescale import ModelLab, ModelPlant
+from rths.experiments.vrths import design_controller, identify_nominal, reference_response
+from rths.sites.distributed.wan import WanProfile
 from rths.structures.benchmark import vrths_case
 from rths.structures.ground_motion import read_csv
 from rths.structures.integrators import make_integrator

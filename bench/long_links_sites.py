@@ -3,7 +3,7 @@
 ``bench/long_links.py`` simulates the link on the lab's clock in one process.  This runs the
 whole distributed test: benchmark case 1, El Centro x0.4, ``model-based-fffb`` at 1024 Hz, the
 numerical and the experimental site as processes over zenoh on 127.0.0.1 with the user-space
-relay (``rths.sites.wan``) between them, the plant in the experimental site's process
+relay (``rths.sites.distributed.wan``) between them, the plant in the experimental site's process
 (``setup = "emulated"``: on two cores the CAN emulator's own process leaves the loop too little
 CPU at this rate, see the README).
 
@@ -50,7 +50,7 @@ def _test(tmp: Path, seconds: float | None) -> Path:
 def run_once(test: Path, tmp: Path, label: str, flags: list[str], i: int) -> dict:
     out = tmp / f"run{i}.json"
     t0 = time.monotonic()
-    subprocess.run([sys.executable, "-m", "rths.sites", "run", str(test), "--runs-dir", str(tmp), "--json", str(out),
+    subprocess.run([sys.executable, "-m", "rths", "run", str(test), "--runs-dir", str(tmp), "--json", str(out),
                     "--quiet", *flags], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=False)
     s = json.loads(out.read_text())
     loop = s.get("loop") or {}

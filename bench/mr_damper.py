@@ -40,8 +40,8 @@ from pathlib import Path
 
 import numpy as np
 
-from rths.analysis.mr_damper_plots import plot_all
-from rths.sites.experiments import mr_damper as mr
+from rths.experiments.mr_damper_plots import plot_all
+from rths.experiments import mr_damper as mr
 
 HERE = Path(__file__).resolve().parent
 DEFAULT_DIR = Path("/work/shared/data/vrths-benchmark")

@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from mr_damper import DEFAULT_DIR, benchmark_records   # bench/mr_damper.py, beside this script
-from rths.sites.experiments import mr_damper as mr
+from rths.experiments import mr_damper as mr
 
 HERE = Path(__file__).resolve().parent
 EXAMPLE = HERE.parent / "examples" / "mr_damper_sites.toml"
@@ -43,7 +43,7 @@ def through_sites(record: Path, shaping: bool, tmp: Path, i: int) -> dict:
     test.write_text(EXAMPLE.read_text().replace("command_shaping = true", f"command_shaping = {str(shaping).lower()}"))
     out = tmp / f"run{i}.json"
     t0 = time.monotonic()
-    subprocess.run([sys.executable, "-m", "rths.sites", "run", str(test), "--record", str(record),
+    subprocess.run([sys.executable, "-m", "rths", "run", str(test), "--record", str(record),
                     "--runs-dir", str(tmp), "--json", str(out), "--quiet"],
                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=False)
     s = json.loads(out.read_text())

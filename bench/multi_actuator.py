@@ -1,7 +1,7 @@
 """Multi-actuator control: MIMO model-based FFFB against decentralised SISO control.
 
 Three benchmark actuators on the three floors of a small frame, coupled through it
-(:mod:`rths.sites.experiments.multi_actuator`).  In one run: the transfer-matrix identification
+(:mod:`rths.experiments.multi_actuator`).  In one run: the transfer-matrix identification
 (one actuator at a time, 20 s each), both controller designs from that one model, and per
 actuator J1, J2, J2_true, J3 of
 
@@ -32,8 +32,8 @@ from pathlib import Path
 
 import numpy as np
 
-from rths.analysis.multi_actuator_plots import save_all
-from rths.sites.experiments.multi_actuator import (MultiActuatorTest, format_table, run_can_check,
+from rths.experiments.multi_actuator_plots import save_all
+from rths.experiments.multi_actuator import (MultiActuatorTest, format_table, run_can_check,
                                                    run_multi_actuator_benchmark)
 
 RESULTS = Path(__file__).resolve().parent / "results"

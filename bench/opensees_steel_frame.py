@@ -2,7 +2,7 @@
 
 Runs ``examples/opensees_steel_frame.toml`` (a three-storey steel moment frame with Steel02 fibre
 columns in OpenSees, a first-storey specimen behind the emulated benchmark actuator, pi-lead,
-El Centro x0.7 at 1024 Hz) through :func:`rths.sites.hybrid.run_hybrid` in lockstep, as
+El Centro x0.7 at 1024 Hz) through :func:`rths.sites.loop.hybrid.run_hybrid` in lockstep, as
 ``rths run --lockstep`` does, and records per step:
 
 - the storey shear of the frame's first-storey columns (OpenSees ``eleForce``) against the
@@ -34,8 +34,8 @@ from rths.analysis.plots import save_figure
 from rths.controllers import make_controller
 from rths.emulator import BENCHMARK_PARAMS
 from rths.emulator.setup import benchmark_setup
-from rths.sites.hybrid import run_hybrid
-from rths.sites.local import LocalSite
+from rths.sites.loop.hybrid import run_hybrid
+from rths.sites.loop.local import LocalSite
 from rths.structures.ground_motion import load_record
 from rths.structures.opensees import import_opensees, opensees_substructure
 

@@ -47,7 +47,7 @@ def run_test(runs: Path, name: str, mode: str, seconds: float) -> dict:
                     '[controller]\nname = "model-based-fffb"\n[identification]\nduration_s = 20\n'
                     '[experimental]\nsetup = "can"\nbus = "udp:"\n')
     out = runs / f"{name}.json"
-    subprocess.run([sys.executable, "-m", "rths.sites", "run", str(test), "--runs-dir", str(runs), "--json", str(out),
+    subprocess.run([sys.executable, "-m", "rths", "run", str(test), "--runs-dir", str(runs), "--json", str(out),
                     "--quiet"], stdout=subprocess.DEVNULL, check=False)
     return json.loads(out.read_text())
 

@@ -9,9 +9,9 @@ logs four messages per step (trial, command, daq, timing; one actuator) through 
 ``foxglove-loop``  foxglove-sdk's Rust MCAP writer called from the loop itself (``Channel.log`` of
                    bytes the loop encodes; the loop also finishes a chunk every 100 ms)
 ``protobuf-loop``  the same with protobuf messages built and serialised in the loop
-``recorder``       :class:`rths.sites.recorder.Recorder`: a bounded deque, a writer thread that
+``recorder``       :class:`rths.sites.recording.recorder.Recorder`: a bounded deque, a writer thread that
                    encodes JSON and calls the Rust writer, yielding every 32 messages
-``recorder-process`` :class:`rths.sites.recorder.ProcessRecorder` (what the sites use): the same
+``recorder-process`` :class:`rths.sites.recording.recorder.ProcessRecorder` (what the sites use): the same
                    deque; a thread pickles batches down a pipe to a child process that encodes and
                    writes (the child's CPU is not in the loop process's figure)
 
@@ -43,7 +43,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rths.sites.recorder import SCHEMAS, ProcessRecorder, Recorder
+from rths.sites.recording.recorder import SCHEMAS, ProcessRecorder, Recorder
 
 LEAD = 150e-6   # sleep until this long before the tick, then spin
 
@@ -291,7 +291,7 @@ def main(argv=None) -> int:
     ap.add_argument("--switch-interval", type=float, default=1e-4, help="sys.setswitchinterval (s)")
     ap.add_argument("--out", default=str(Path(__file__).parent / "results" / "recorder_cost.json"))
     args = ap.parse_args(argv)
-    # the sites run with a 100 us GIL switch interval (rths.sites.cli.site): measure the recorder
+    # the sites run with a 100 us GIL switch interval (rths.cli.site): measure the recorder
     # as they use it (--switch-interval 0.005 gives Python's default)
     sys.setswitchinterval(args.switch_interval)
     designs = ["none", "mcap-thread", "foxglove-loop", "protobuf-loop", "recorder", "recorder-process"]

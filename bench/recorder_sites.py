@@ -4,8 +4,8 @@
 whole thing: ``rths run`` of vRTHS case 1 at 1024 Hz in real time (``model-based-fffb``, the
 emulator behind ``udp:`` CAN, three processes over zenoh on 127.0.0.1, every site recording), for
 ``--seconds`` of El Centro x0.4, alternating the sites' recorder between
-:class:`rths.sites.recorder.ProcessRecorder` (the default) and the in-process
-:class:`rths.sites.recorder.Recorder` (``RTHS_RECORDER=thread``), ``--rounds`` times each.
+:class:`rths.sites.recording.recorder.ProcessRecorder` (the default) and the in-process
+:class:`rths.sites.recording.recorder.Recorder` (``RTHS_RECORDER=thread``), ``--rounds`` times each.
 
 For each run: the lab's predicted (extrapolated) steps, missed cycles, tick lateness p99, the
 link latency, J2 and each site's recorder drops.
@@ -38,7 +38,7 @@ def run_once(tmp: Path, design: str, seconds: float, i: int) -> dict:
                     '[controller]\nname = "model-based-fffb"\n[identification]\nduration_s = 20\n'
                     '[experimental]\nsetup = "can"\nbus = "udp:"\n')
     out = tmp / f"run{i}.json"
-    subprocess.run([sys.executable, "-m", "rths.sites", "run", str(test), "--runs-dir", str(tmp), "--json", str(out),
+    subprocess.run([sys.executable, "-m", "rths", "run", str(test), "--runs-dir", str(tmp), "--json", str(out),
                     "--quiet"], env=dict(os.environ, RTHS_RECORDER=design), stdout=subprocess.DEVNULL,
                    stderr=subprocess.DEVNULL, check=False)
     s = json.loads(out.read_text())

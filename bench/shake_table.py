@@ -56,7 +56,7 @@ def markdown(results: dict) -> str:
 
 
 def can_check() -> dict:
-    from rths.sites.experiments.shake_table import can_accelerometer_check
+    from rths.experiments.shake_table import can_accelerometer_check
 
     t0 = time.perf_counter()
     r = can_accelerometer_check(f"virtual:bench-table-{int(time.time())}", duration_s=2.0)
@@ -71,7 +71,7 @@ def can_check() -> dict:
 
 
 def main(argv=None) -> int:
-    from rths.sites.experiments.shake_table import run_shake_table_benchmark
+    from rths.experiments.shake_table import run_shake_table_benchmark
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="El Centro only")

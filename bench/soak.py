@@ -95,7 +95,7 @@ def _role(pid: int) -> str:
         cmd = Path(f"/proc/{pid}/cmdline").read_bytes()
     except OSError:
         return "child"
-    return "recorder" if b"rths.sites.recorder" in cmd else "emulator" if b"emulator" in cmd else "child"
+    return "recorder" if b"rths.sites.recording.recorder" in cmd else "emulator" if b"emulator" in cmd else "child"
 
 
 def watch_memory(runs_dir: Path, stop: threading.Event, samples: dict) -> None:
@@ -211,7 +211,7 @@ def main(argv=None) -> int:
         stop, samples = threading.Event(), {}
         watcher = threading.Thread(target=watch_memory, args=(runs, stop, samples), daemon=True)
         watcher.start()
-        cmd = [sys.executable, "-m", "rths.sites", "run", str(test), "--runs-dir", str(runs),
+        cmd = [sys.executable, "-m", "rths", "run", str(test), "--runs-dir", str(runs),
                "--json", str(tmp / "summary.json"), "--quiet"]
         for f in faults:
             cmd += ["--inject", f]

@@ -1,6 +1,6 @@
 """The WAN relay on real sockets: delivered one-way delays against the request, by message spacing.
 
-Timestamped 16-byte messages through :class:`rths.sites.wan.TcpRelay` (20 +/- 2 ms, normal) at
+Timestamped 16-byte messages through :class:`rths.sites.distributed.wan.TcpRelay` (20 +/- 2 ms, normal) at
 spacings of 1, 2, 5 and 10 ms, and through a relay without delay at the same time (the
 baseline: the machine's own latency).  On a byte stream a message cannot overtake the one
 before it, so when the spacing is below the jitter the delivered delays are the requested ones
@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rths.sites.wan import LinkChannel, TcpRelay, WanProfile
+from rths.sites.distributed.wan import LinkChannel, TcpRelay, WanProfile
 
 MSG = struct.Struct("<qq")
 

@@ -2,7 +2,7 @@
 round trip measured in the same run.
 
 A lockstep step over the wire is one trial out and one measurement back; the loop sends trial
-``k + 1`` before it waits for the measurement of step ``k`` (``rths.sites.hybrid``), so a step
+``k + 1`` before it waits for the measurement of step ``k`` (``rths.sites.loop.hybrid``), so a step
 can cost less than a round trip.  The baseline is the cheapest thing Python can do between two
 processes: a blocking TCP echo of 64 bytes on 127.0.0.1.  Goal: a step <= 2x the round trip.
 
@@ -71,7 +71,7 @@ def zenoh_lockstep(seconds: float, rate: float, runs_dir: Path) -> dict:
     test.write_text(f'[test]\nname = "zenoh-lockstep"\nmode = "lockstep"\nrate_hz = {rate}\nduration_s = {seconds}\n'
                     '[controller]\nname = "pi-lead"\n[experimental]\nsetup = "emulated"\n')
     out = runs_dir / "summary.json"
-    subprocess.run([sys.executable, "-m", "rths.sites", "run", str(test), "--runs-dir", str(runs_dir),
+    subprocess.run([sys.executable, "-m", "rths", "run", str(test), "--runs-dir", str(runs_dir),
                     "--json", str(out), "--quiet"], check=True, stdout=subprocess.DEVNULL)
     s = json.loads(out.read_text())
     steps, wall = s["loop"]["steps"], s["loop"]["wall_s"]

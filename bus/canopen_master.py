@@ -1,7 +1,7 @@
 """The experimental site's CANopen master for rths CiA 408 actuator nodes.
 
 :class:`CanMaster` drives CiA 408 actuator controllers (emulated by
-:mod:`rths.sites.emulator_host`, or real ones with the same object dictionary): NMT, SDO
+:mod:`rths.emulator.host`, or real ones with the same object dictionary): NMT, SDO
 configuration (the ``canopen`` package's SDO client on its ``Network``), a SYNC producer, RPDO
 set-points and TPDO intake with counter checks (hand-written ``struct`` codecs compiled from the
 shipped EDS, :class:`~rths.bus.canopen_proto.PdoCodec`), heartbeat consumption (a silent node
@@ -13,7 +13,7 @@ bus: no second thread competes for the frames of a cycle).  A cycle is
 :meth:`CanMaster.send_commands` (RPDO set-points of the coming cycle) and
 :meth:`CanMaster.sync` (SYNC, then the TPDOs of that cycle until a deadline); in lockstep the
 deadline is a generous timeout, in real time the next tick (the hybrid loop's ``Periodic`` clock
-in :mod:`rths.sites.hybrid`).
+in :mod:`rths.sites.loop.hybrid`).
 
 References
 ----------

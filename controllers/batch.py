@@ -400,7 +400,7 @@ def batch_controller(controller: Controller, runs: int):
     make = BATCHABLE.get(type(controller))
     if make is None:
         raise ValueError(f"controller {controller.name!r} ({type(controller).__name__}) cannot step a batch; "
-                         "run its plants one after another (rths.sites.vrths.run_case)")
+                         "run its plants one after another (rths.experiments.vrths.run_case)")
     if not (isinstance(runs, (int, np.integer)) and runs >= 1):
         raise ValueError(f"runs must be a positive number of runs, got {runs!r}")
     out = make(controller, int(runs))

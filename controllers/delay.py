@@ -57,7 +57,7 @@ def resolve_delay(tau: float | None, model=None, *, dt: float | None = None,
         The user's estimate in seconds; wins when given.
     model : object, optional
         An identified transfer-system model with ``delay_estimate_s()`` (see
-        :mod:`rths.controllers.identification`); used when ``tau`` is None, through
+        :mod:`rths.identification.siso`); used when ``tau`` is None, through
         :func:`model_loop_delay`.
     dt : float, optional
         The loop's sample period, for the hold's half sample of :func:`model_loop_delay`.

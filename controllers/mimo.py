@@ -1,7 +1,7 @@
 """Multi-actuator model-based control: MIMO feedforward-feedback, and its decentralised counterpart.
 
 Several actuators on one specimen are coupled through it: the transfer system is a matrix
-``x = G(s) u`` (:mod:`rths.controllers.mimo_identification`).  Phillips & Spencer control it
+``x = G(s) u`` (:mod:`rths.identification.mimo`).  Phillips & Spencer control it
 as one multi-input multi-output system ("Model-based multiactuator control for real-time hybrid
 simulation", J. Eng. Mech. 139(2), 2013; NSEL report 028, 2011, ch. 5.5 and 7):
 
@@ -44,12 +44,12 @@ __all__ = [
 
 
 def _check_mimo_model(model):
-    from rths.controllers.mimo_identification import MimoModel
+    from rths.identification.mimo import MimoModel
 
     if isinstance(model, str) or hasattr(model, "__fspath__"):
         model = MimoModel.load(model)
     if not isinstance(model, MimoModel):
-        raise ValueError("model must be a MimoModel (from rths.controllers.mimo_identification."
+        raise ValueError("model must be a MimoModel (from rths.identification.mimo."
                          "identify_mimo) or the path of its model file; pass model=...")
     if model.n_inputs != model.n_outputs:
         raise ValueError(f"the model must be square (one displacement per actuator), got "
@@ -260,7 +260,7 @@ class MimoModelBasedFFFB(Controller):
     ----------
     dt : float
     model : MimoModel or path
-        Identified transfer matrix (:func:`rths.controllers.mimo_identification.identify_mimo`).
+        Identified transfer matrix (:func:`rths.identification.mimo.identify_mimo`).
     order : int
         Highest derivative of the inverse (default 3).
     band_hz : (float, float), optional
@@ -310,7 +310,7 @@ class DecentralisedFFFB(Controller):
 
     The decentralised counterpart of :class:`MimoModelBasedFFFB` (Phillips & Spencer 2013
     compare the two): actuator ``j`` is controlled from ``G_jj`` of the identified model
-    (:meth:`rths.controllers.mimo_identification.MimoModel.element`) with the coupling ignored.
+    (:meth:`rths.identification.mimo.MimoModel.element`) with the coupling ignored.
 
     Parameters
     ----------

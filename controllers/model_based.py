@@ -19,7 +19,7 @@
   force predicted from the state through the identified specimen impedance (Phillips & Spencer
   2011, §5.6), for better estimates of the actuator's velocity and acceleration.
 
-Timing (that of the hybrid loop, :mod:`rths.sites.hybrid`): at sample ``k`` the controller receives
+Timing (that of the hybrid loop, :mod:`rths.sites.loop.hybrid`): at sample ``k`` the controller receives
 ``x_d(t_k)`` and the measurement ``x_m(t_k)`` taken at the end of the previous sample, and its
 command is held during ``[t_k, t_k+1]``.  The discrete plant from command to that measurement is
 the zero-order-hold equivalent ``G_zoh(z)`` of the model (strictly proper).  The coefficients
@@ -27,7 +27,7 @@ the zero-order-hold equivalent ``G_zoh(z)`` of the model (strictly proper).  The
 least-squares solution of ``G_zoh(e^{jwT}) P(e^{jwT}) = 1`` over the feedforward band, ``P`` the
 realised difference operator, which absorbs the hold and the lags of the backward differences.
 
-Every design uses only the identified model (:class:`rths.controllers.identification.IdentifiedModel`);
+Every design uses only the identified model (:class:`rths.identification.siso.IdentifiedModel`);
 one design serves every case and every perturbed plant.
 """
 
@@ -53,13 +53,13 @@ __all__ = [
 # models and the feedforward inverse
 # ---------------------------------------------------------------------------------------------
 def _check_model(model):
-    from rths.controllers.identification import IdentifiedModel
+    from rths.identification.siso import IdentifiedModel
 
     if isinstance(model, (str,)) or hasattr(model, "__fspath__"):
         model = IdentifiedModel.load(model)
     if model is None or not hasattr(model, "frequency_response"):
         raise ValueError("model must be an IdentifiedModel (from 'rths identify' or "
-                         "rths.controllers.identification.identify); pass model=...")
+                         "rths.identification.siso.identify); pass model=...")
     return model
 
 

@@ -12,7 +12,7 @@ Wierschem & Spencer, "Model-based multi-metric control of uniaxial shake tables"
   through the displacement-controlled table;
 * :func:`identify_table`: identification of the command-to-table-motion model from displacement
   *and* acceleration (each where it is well measured), reusing
-  :mod:`rths.controllers.identification`, in two stages: the table, then the payload's CSI
+  :mod:`rths.identification.siso`, in two stages: the table, then the payload's CSI
   pole-zero pairs;
 * :class:`TableFeedforward`: the inverse of the identified model, ``u = G^-1(s) x_d``: a
   polynomial in ``s`` realised with ``x_d, v_d, a_d`` and backward differences of ``a_d`` (the
@@ -27,7 +27,7 @@ Wierschem & Spencer, "Model-based multi-metric control of uniaxial shake tables"
 
 Controllers take ``step(xd, xm, fm, vd, ad, am=...)``: the trial (desired displacement,
 velocity, acceleration of the table) and the measurements (displacement, force, acceleration) at
-the same sample, following the timing of :func:`rths.sites.hybrid.run_hybrid`; their class
+the same sample, following the timing of :func:`rths.sites.loop.hybrid.run_hybrid`; their class
 attribute ``uses_acceleration`` tells a loop to pass ``am``.  They are kept out of the RTHS
 registry :data:`rths.controllers.base.CONTROLLERS` (they track an acceleration, not a
 displacement): :data:`TABLE_CONTROLLERS` and :func:`make_table_controller` name them.
@@ -40,9 +40,9 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy import fft, signal
 
-from rths.analysis.frequency_response import FrequencyResponse, h1_estimate
+from rths.identification.frequency_response import FrequencyResponse, h1_estimate
 from rths.controllers.base import Controller, DiscreteSISO
-from rths.controllers.identification import (IdentifiedModel, band_limited_white_noise,
+from rths.identification.siso import (IdentifiedModel, band_limited_white_noise,
                                              continuous_response, fit_rational)
 from rths.controllers.model_based import design_lqg
 
@@ -246,7 +246,7 @@ def identify_table(setup, *, dt: float, payload_modes: int = 0, table_orders: tu
                    nperseg: int | None = None, accelerometer=None) -> TableIdentification:
     """Identify the command-to-table-displacement model ``G(s)`` from displacement and acceleration.
 
-    The seed's identification (Phillips & Spencer 2011 §6.2, :mod:`rths.controllers.identification`)
+    The seed's identification (Phillips & Spencer 2011 §6.2, :mod:`rths.identification.siso`)
     with the table accelerometer added: band-limited white noise drives the table, H1 estimates
     give ``x/u`` and ``a/u``; ``a/u / (j w)^2`` is a second estimate of ``x/u``, far better than the
     displacement one at high frequencies (the displacement there is tiny against its noise) and far
@@ -255,7 +255,7 @@ def identify_table(setup, *, dt: float, payload_modes: int = 0, table_orders: tu
 
     The fit has two stages.  The table (servo-valve, chamber, platform with the payload's mass)
     is fitted with ``table_orders`` over ``fit_band_hz``
-    (:func:`rths.controllers.identification.fit_rational`); the payload's control-structure
+    (:func:`rths.identification.siso.fit_rational`); the payload's control-structure
     interaction is a narrow pole-zero pair (dipole) per payload mode, the zero at its fixed-base
     frequency (Dyke et al. 1995), too narrow for that fit to place, so the second stage fits the
     residual ``H / G_table`` with up to ``payload_modes`` dipoles over ``payload_band_hz``, one at

@@ -5,7 +5,7 @@ shipped EDS (``emulator/data/rths_actuator.eds``), NMT slave, SDO server, heartb
 RPDO set-points, TPDO sensor values on SYNC, EMCY on every fault, the CiA 408 device state
 machine and the device-level watchdogs and limits.  It keeps no socket: it consumes frames and
 returns the frames to send, as ``(cob_id, data)`` tuples, so that one
-:class:`~rths.sites.emulator_host.EmulatorHost` can run several nodes on one bus around one coupled
+:class:`~rths.emulator.host.EmulatorHost` can run several nodes on one bus around one coupled
 physics model.
 
 Control (CiA 408 control modes, 0x6043)

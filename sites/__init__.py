@@ -1,12 +1,10 @@
-"""rths.sites: the processes users launch, and the hybrid loop that drives them.
+"""rths.sites: the processes a user launches and the hybrid loop that drives them, split by job.
 
-``base``           the ExperimentalSite and ExperimentalSetup protocols (the seam of the loop)
-``hybrid``         ``run_hybrid(numerical, site, clock)``: the one loop; Lockstep and Periodic clocks
-``local``          LocalSite: a controller and a setup in this process
-``can_setup``      CanSetup: the setup whose nodes sit behind the CAN wire
-``emulator_host``  the emulator host process (``rths emulator``): CiA 408 nodes around one physics
-``identification`` identify the transfer system through the site's own setup
-``vrths``          the virtual RTHS benchmark runner (cases, perturbed plants, criteria)
-``tracking``       predefined-trajectory tracking tests
-``cli``            the ``rths`` command line (one module per subcommand)
+``loop``         the one hybrid loop and what runs inside it: the experimental-site seam, clocks,
+                 the local site, multi-rate, simulated links, the batched loop, time-scale policies
+``lab``          where the actuators are: the CAN setup, interlocks, fault injection,
+                 identification and tracking tests through the lab's own setup
+``recording``    what a site keeps and shows: MCAP recorders, replay, the live view, ``rths analyze``
+``distributed``  the sites as processes over zenoh: numerical, experimental, the coordinator, the
+                 actor and shadow pair, the link check, the emulated WAN, the Smith predictor
 """

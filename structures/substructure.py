@@ -2,7 +2,7 @@
 
 A *numerical substructure* is whatever computes where the actuators must go: the structure's
 model, its time integrator and its loading (ground motion), seen from the interface.  The
-hybrid loop (:func:`rths.sites.hybrid.run_hybrid`) drives it with two calls:
+hybrid loop (:func:`rths.sites.loop.hybrid.run_hybrid`) drives it with two calls:
 
 - ``reset()`` puts it at rest at step 0 and returns the first trial (the *trial* of OpenFresco's
   vocabulary: desired displacement, velocity and acceleration of every actuator DOF);

@@ -57,7 +57,7 @@ def rths_user_error():
     import sys
 
     def run(*args: str) -> str:
-        done = subprocess.run([sys.executable, "-m", "rths.sites", *args], capture_output=True, text=True,
+        done = subprocess.run([sys.executable, "-m", "rths", *args], capture_output=True, text=True,
                               timeout=60, check=False)
         err = done.stderr.strip()
         assert done.returncode == 2, done

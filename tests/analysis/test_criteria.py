@@ -5,7 +5,7 @@ phase ``exp(-j w tau)`` is that signal delayed by ``tau``, for any fractional ``
 correlations of the benchmark's J1 definition are recomputed with ``scipy.stats.pearsonr``;
 NRMS figures are compared with ``2 sin(pi f tau)`` for delayed sines (Silva et al. 2020, sect. 4:
 the error of a pure delay) and with the quadrature sum of independent errors.  The loop's own
-bookkeeping of the truth is tested in ``tests/sites/test_criteria_bookkeeping.py``.
+bookkeeping of the truth is tested in ``tests/experiments/test_criteria_bookkeeping.py``.
 """
 
 import numpy as np

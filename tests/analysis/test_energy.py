@@ -212,8 +212,8 @@ def _benchmark_run(controller, seconds=None, on_step=None, abort=None, site_out=
     """vRTHS case 1 under the built-in El Centro x0.4 through run_hybrid (no reference response)."""
     from rths.controllers.base import make_controller
     from rths.emulator.setup import benchmark_setup
-    from rths.sites.hybrid import run_hybrid
-    from rths.sites.local import LocalSite
+    from rths.sites.loop.hybrid import run_hybrid
+    from rths.sites.loop.local import LocalSite
     from rths.structures.benchmark import vrths_case
     from rths.structures.ground_motion import elcentro
     from rths.structures.integrators import make_integrator
@@ -285,8 +285,8 @@ def test_through_the_emulated_loop_the_energy_matches_the_closed_form(freq):
     from rths.controllers.base import make_controller
     from rths.emulator import BENCHMARK_PARAMS as P
     from rths.emulator.setup import benchmark_setup
-    from rths.sites.hybrid import run_hybrid
-    from rths.sites.local import LocalSite
+    from rths.sites.loop.hybrid import run_hybrid
+    from rths.sites.loop.local import LocalSite
     from rths.structures.substructure import PrescribedTrajectory
 
     w = 2 * math.pi * freq

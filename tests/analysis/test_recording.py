@@ -8,14 +8,14 @@ import pytest
 
 from rths.analysis.recording import (criteria_from_recording, loop_arrays, merge_sites, read_recording,
                                      read_site)
-from rths.sites.recorder import Recorder, record_run
+from rths.sites.recording.recorder import Recorder, record_run
 from rths.structures.ground_motion import GroundMotion, elcentro
 
 
 @pytest.fixture(scope="module")
 def short_case():
     """Benchmark case 1, pi-lead, the first 8 s of the built-in El Centro x0.4, at 1024 Hz."""
-    from rths.sites.vrths import run_case
+    from rths.experiments.vrths import run_case
 
     g = elcentro()
     record = GroundMotion(dt=g.dt, accel=g.accel[:400], name="elcentro-8s").scaled(0.4)
@@ -79,7 +79,7 @@ def test_only_the_files_the_summary_names_are_read(tmp_path, short_case):
 
 
 def test_a_void_run_reports_void_and_no_criteria(tmp_path, short_case):
-    from rths.sites.vrths import run_case
+    from rths.experiments.vrths import run_case
 
     g = elcentro()
     res = run_case(1, "none", GroundMotion(dt=g.dt, accel=g.accel[:400]).scaled(0.4), rate_hz=1024)

@@ -9,7 +9,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from rths.analysis.recording import read_site
-from rths.sites.recorder import Recorder
+from rths.sites.recording.recorder import Recorder
 
 STEPS = 600
 

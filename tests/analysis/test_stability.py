@@ -122,8 +122,8 @@ def test_benchmark_margins_agree_with_the_exact_discrete_loop():
 def _lockstep_growth(delay, seconds=8.0):
     from rths.controllers import make_controller
     from rths.emulator.setup import benchmark_setup
-    from rths.sites.hybrid import run_hybrid
-    from rths.sites.local import LocalSite
+    from rths.sites.loop.hybrid import run_hybrid
+    from rths.sites.loop.local import LocalSite
     from rths.structures.substructure import IntegratedSubstructure
     from rths.structures.benchmark import vrths_case
     from rths.structures.integrators import make_integrator

@@ -200,7 +200,7 @@ def test_access_control_lanes():
 
 
 def test_rths_certs_command(tmp_path, capsys):
-    from rths.sites.cli import certs as cmd_certs
+    from rths.cli import certs as cmd_certs
 
     parser = argparse.ArgumentParser(prog="rths")
     cmd_certs.register(parser.add_subparsers(dest="command"))
@@ -215,7 +215,7 @@ def test_rths_certs_command(tmp_path, capsys):
 
 
 def _certs_command(*argv):
-    from rths.sites.cli import certs as cmd_certs
+    from rths.cli import certs as cmd_certs
 
     parser = argparse.ArgumentParser(prog="rths")
     cmd_certs.register(parser.add_subparsers(dest="command"))

@@ -306,7 +306,7 @@ def test_the_session_factory_with_security_config(certs):
 def test_rths_certs_probe_command(certs, experimental, capsys):
     import argparse
 
-    from rths.sites.cli import certs as cmd_certs
+    from rths.cli import certs as cmd_certs
 
     parser = argparse.ArgumentParser(prog="rths")
     cmd_certs.register(parser.add_subparsers(dest="command"))

@@ -47,7 +47,7 @@ def excerpt():
 
 @pytest.fixture(scope="module")
 def model():
-    from rths.sites.identification import identify_benchmark_plant
+    from rths.sites.lab.identification import identify_benchmark_plant
 
     return identify_benchmark_plant(dt=DT, seed=77)
 
@@ -70,7 +70,7 @@ def _impulse_response(ctrl, n=16384):
 
 
 def _design(name, model):
-    from rths.sites.vrths import design_controller
+    from rths.experiments.vrths import design_controller
 
     options = {"numerical_mass": 1000.0 - 29.13} if name == "efc" else {}
     return design_controller(name, DT, model=model, options=options)
@@ -82,7 +82,7 @@ def _nrms(e, x):
 
 @pytest.mark.parametrize("name", LINEAR)
 def test_fixed_compensator_truth_is_python_control_prediction(name, excerpt, model, plant_zoh):
-    from rths.sites.vrths import run_case
+    from rths.experiments.vrths import run_case
 
     ctrl = _design(name, model)
     if hasattr(ctrl, "tau"):  # the model's equivalent delay plus the hold's half sample
@@ -105,7 +105,7 @@ def test_fixed_compensator_truth_is_python_control_prediction(name, excerpt, mod
 
 @pytest.mark.parametrize("name", LINEAR + ADAPTIVE)
 def test_every_compensator_halves_the_uncompensated_error(name, excerpt, model, plant_zoh):
-    from rths.sites.vrths import run_case
+    from rths.experiments.vrths import run_case
 
     res = run_case(1, _design(name, model), excerpt)
     assert not res.void, res.criteria.get("void_reason")

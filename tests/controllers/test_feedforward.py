@@ -92,7 +92,7 @@ def test_derivative_ff_gains_from_an_identified_model():
     The gains are a least-squares fit over 0-10 Hz, not the Taylor coefficients at s = 0, so
     they agree to a few percent (the s^3.. terms of den leak into the band fit).
     """
-    from rths.controllers.identification import IdentifiedModel
+    from rths.identification.siso import IdentifiedModel
 
     s = control.tf("s")
     me, ke = 29.13, 1.19e6

@@ -11,7 +11,7 @@ import pytest
 from scipy import signal
 
 from rths.controllers.base import make_controller
-from rths.sites.identification import identify
+from rths.sites.lab.identification import identify
 from rths.controllers.model_based import _fir_from_backward, design_lqg, inverse_coefficients
 
 DT = 1.0 / 4096
@@ -49,7 +49,7 @@ def model():
 
 
 def run_loop(plant, ctrl, xd, vd=None, ad=None):
-    """Lockstep loop as in rths.sites.hybrid: ctrl sees x_d(t_k) and x(t_k), command held."""
+    """Lockstep loop as in rths.sites.loop.hybrid: ctrl sees x_d(t_k) and x(t_k), command held."""
     a, b, c = (np.asarray(m) for m in (plant.A, plant.B, plant.C))
     x = np.zeros(a.shape[0])
     ctrl.reset()

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from rths.controllers.identification import IdentifiedModel
+from rths.identification.siso import IdentifiedModel
 from rths.controllers.shake_table import (_BACKWARD, MultiMetricBlend, TableFeedforward,
                                           desired_motion, identify_table, make_table_controller)
 from rths.emulator.shake_table import make_shake_table, shake_table_setup

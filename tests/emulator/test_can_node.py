@@ -135,7 +135,7 @@ def test_shutdown_sends_emcy_and_stopped_heartbeat(node):
 
 
 def test_step_response_through_the_can_wire_matches_python_control(benchmark_plant_tf):
-    from rths.sites.can_setup import open_can_setup
+    from rths.sites.lab.can_setup import open_can_setup
 
     n = 1200
     with open_can_setup(f"virtual:{uuid.uuid4().hex}", config={"noise": False, "quantize": False}) as setup:
@@ -148,7 +148,7 @@ def test_step_response_through_the_can_wire_matches_python_control(benchmark_pla
 
 def test_three_coupled_actuators_reach_the_static_closed_form():
     """Three nodes on one 3-DOF specimen: at rest (K + k_l I) x = k_l g u, k_l = a1b0 / (b2 a3)."""
-    from rths.sites.can_setup import open_can_setup
+    from rths.sites.lab.can_setup import open_can_setup
 
     K = np.array([[2.0e6, -1.0e6, 0.0], [-1.0e6, 2.0e6, -1.0e6], [0.0, -1.0e6, 1.0e6]])
     M = np.diag([29.13, 29.13, 29.13])

@@ -11,7 +11,7 @@ import pytest
 
 from rths.bus.can import open_bus
 from rths.bus.canopen_proto import DeviceState, status_state
-from rths.sites.emulator_host import EmulatorHost
+from rths.emulator.host import EmulatorHost
 from rths.emulator.transfer_system import BENCHMARK_PARAMS as P
 
 CONFIG = {"samples_per_sync": 32, "nodes": [{"node_id": 9}]}
@@ -19,7 +19,7 @@ CONFIG = {"samples_per_sync": 32, "nodes": [{"node_id": 9}]}
 
 @pytest.fixture(params=["virtual", "udp", pytest.param("vcan", marks=pytest.mark.vcan)])
 def emulator_url(request, bus_url):
-    from rths.sites.emulator_host import spawn_emulator, stop_process
+    from rths.emulator.host import spawn_emulator, stop_process
 
     url = bus_url(request.param)
     if request.param == "virtual":
@@ -97,7 +97,7 @@ def test_canopen_remote_node_reads_drives_and_decodes(emulator_url, benchmark_pl
 
 
 def test_eds_option_prints_the_shipped_file():
-    out = subprocess.run([sys.executable, "-m", "rths.sites", "emulator", "--eds"], capture_output=True,
+    out = subprocess.run([sys.executable, "-m", "rths", "emulator", "--eds"], capture_output=True,
                          text=True, check=True).stdout.strip()
     od = canopen.import_od(out, 1)
     assert od["Device type"].default & 0xFFFF == 408 and out.endswith("rths_actuator.eds")

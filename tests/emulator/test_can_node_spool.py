@@ -13,7 +13,7 @@ from rths.bus.can import open_bus
 from rths.bus.canopen_proto import ControlMode, Obj, eds_path
 from rths.emulator import PHYSICAL_ACTUATOR, LinearTransferSystem
 from rths.emulator.can_node import CanNode
-from rths.sites.emulator_host import EmulatorHost
+from rths.emulator.host import EmulatorHost
 from rths.emulator.transfer_system import BENCHMARK_PARAMS as P
 
 DT = 1 / 4096
@@ -96,7 +96,7 @@ def _reference_spool_run(n: int, v: float) -> np.ndarray:
 
 
 def test_sdo_write_of_0x6300_moves_the_actuator_as_0x2001_does():
-    from rths.sites.can_setup import open_can_setup
+    from rths.sites.lab.can_setup import open_can_setup
 
     n = 300
     with open_can_setup(f"virtual:{uuid.uuid4().hex}", config=SPOOL) as setup:

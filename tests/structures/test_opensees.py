@@ -315,8 +315,8 @@ def _pi_lead_run(numerical, params=None, seed=0):
     from rths.controllers.base import make_controller
     from rths.emulator import BENCHMARK_PARAMS
     from rths.emulator.setup import benchmark_setup
-    from rths.sites.hybrid import run_hybrid
-    from rths.sites.local import LocalSite
+    from rths.sites.loop.hybrid import run_hybrid
+    from rths.sites.loop.local import LocalSite
 
     params = BENCHMARK_PARAMS if params is None else params
     dt = numerical.dt
@@ -329,7 +329,7 @@ def _pi_lead_run(numerical, params=None, seed=0):
 def _criteria(run, ag):
     from rths.analysis.criteria import evaluate
     from rths.emulator import BENCHMARK_PARAMS
-    from rths.sites.vrths import reference_response
+    from rths.experiments.vrths import reference_response
 
     x_ref = reference_response(vrths_case(1), BENCHMARK_PARAMS, ag, DT)[:run.steps]
     return evaluate(DT, run.xd, run.xm, run.x_hybrid, x_ref, sensor_error=run.sensor_error)
@@ -368,9 +368,9 @@ def test_case1_in_opensees_over_the_can_wire(kind, bus_url):
     frames through python-can; over udp: the emulator is its own process): the criteria of the
     in-process run within converter resolution, as for the built-in model."""
     from rths.controllers.base import make_controller
-    from rths.sites.can_setup import open_can_setup
-    from rths.sites.hybrid import run_hybrid
-    from rths.sites.local import LocalSite
+    from rths.sites.lab.can_setup import open_can_setup
+    from rths.sites.loop.hybrid import run_hybrid
+    from rths.sites.loop.local import LocalSite
 
     ag = _elcentro(1.5)
     local = _pi_lead_run(_builtin("newmark", ag), seed=3)
@@ -386,9 +386,9 @@ def test_case1_in_opensees_over_the_can_wire(kind, bus_url):
 
 def _from_definition(path: Path, **kw):
     """The OpenSees substructure of a test definition, built as the numerical site builds it
-    (rths.sites.numerical), with the specimen's mass from the definition's plant."""
-    from rths.sites.numerical import load_ground_motion
-    from rths.sites.test_definition import load_test
+    (rths.sites.distributed.numerical), with the specimen's mass from the definition's plant."""
+    from rths.sites.distributed.numerical import load_ground_motion
+    from rths.config.definition import load_test
 
     defn = load_test(path)
     spec = defn.structure.model_dump(by_alias=True, exclude_none=True)
@@ -401,7 +401,7 @@ def _from_definition(path: Path, **kw):
 def test_example_case1_toml_gives_the_builtin_case1_criteria():
     """examples/opensees_case1.toml, the whole built-in El Centro record at 4096 Hz, pi-lead:
     the criteria of `rths benchmark vrths --cases 1 --integrator newmark`."""
-    from rths.sites.vrths import run_case
+    from rths.experiments.vrths import run_case
     from rths.structures.ground_motion import load_record
 
     defn, ag, sub = _from_definition(EXAMPLES / "opensees_case1.toml")
@@ -420,7 +420,7 @@ def test_example_case1_toml_gives_the_builtin_case1_criteria():
 
 
 def test_the_spec_takes_the_test_definitions_structure_table(tmp_path):
-    """What rths.sites.test_definition dumps for [structure] (kind, case, an integrator name)."""
+    """What rths.config.definition dumps for [structure] (kind, case, an integrator name)."""
     _sdof(tmp_path, 1.0, 100.0)
     base = {"kind": "opensees", "case": 1, "opensees": "model.py", "interface": [[1, 1]]}
     for name, want in (("newmark", ("Newmark", (0.5, 0.25))), ("CentralDifference", ("CentralDifference", ())),

@@ -1,0 +1,5 @@
+import sys
+
+from rths.cli import main
+
+sys.exit(main())

@@ -1,0 +1,94 @@
+"""The ``rths`` command line.
+
+Each subcommand lives in its own module of this package that defines ``register(subparsers)``;
+add the module name to ``_COMMANDS``.  Errors are the kinds of :mod:`rths.errors`: a user mistake
+(:class:`~rths.errors.UserError`, or ``ValueError``/``FileNotFoundError`` from input validation)
+is printed as one clear line with exit status 2; an aborted test (a silent link, a protocol
+error) as one line with exit status 1; never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import re
+import sys
+from importlib import import_module
+
+from rths.errors import RthsError, UserError, exit_code
+
+__all__ = ["main", "build_parser", "UserError"]
+
+_COMMANDS = [
+    "run",         # rths run: a whole distributed test
+    "site",        # rths site numerical|experimental|emulator
+    "analyze",     # rths analyze, rths replay
+    "benchmark",   # rths benchmark vrths
+    "simulate",    # rths simulate
+    "controllers", # rths controllers
+    "identify",    # rths identify
+    "track",       # rths track
+    "emulator",    # rths emulator
+    "certs",       # rths certs: a test's CA and site certificates
+    "campaign",    # rths campaign: many benchmark runs, batched, on Dask
+]
+
+#: what a user's mistake or an aborted test can raise; anything else is a bug and keeps its traceback
+_REPORTED = (RthsError, ValueError, FileNotFoundError, IsADirectoryError, PermissionError, TimeoutError)
+
+
+class _ArgumentError(UserError):
+    """A flag argparse refused (raised instead of argparse's usage-and-exit)."""
+
+    def __init__(self, message: str, prog: str) -> None:
+        super().__init__(message)
+        self.prog = prog
+
+
+_CHOICE = re.compile(r"argument (\S+?)(?:/\S+)?: invalid choice: '([^']*)' \(choose from (.*)\)")
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, with a refused flag as one line naming it and the fix (no usage dump)."""
+
+    def error(self, message: str):  # noqa: D401 - argparse's hook
+        m = _CHOICE.fullmatch(message)
+        if m:
+            flag, value, choices = m.groups()
+            message = f"{flag} {value!r} is unknown; choose one of: {choices.replace(chr(39), '')}"
+        else:
+            message = message.removeprefix("argument ")
+        raise _ArgumentError(message, self.prog)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(
+        prog="rths",
+        description="Distributed real-time hybrid simulation of structures.",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for name in _COMMANDS:
+        import_module(f"rths.cli.{name}").register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except _ArgumentError as exc:
+        print(f"{exc.prog}: error: {exc}", file=sys.stderr)
+        return 2
+    logging.basicConfig(level=logging.WARNING, format="rths %(name)s: %(levelname)s: %(message)s")
+    try:
+        return int(args.func(args) or 0)
+    except _REPORTED as exc:
+        print(f"rths {args.command}: error: {exc}", file=sys.stderr)
+        return exit_code(exc)
+    except KeyboardInterrupt:
+        print(f"rths {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

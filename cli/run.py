@@ -1,0 +1,572 @@
+"""``rths run``: one command runs a whole distributed hybrid test.
+
+It starts every site as its own process (the numerical site, the experimental site with its CAN
+master, the emulated lab's actuator controllers), joins them as the coordinator (propose ->
+validate -> execute), shows progress, prints a summary and writes the run directory::
+
+    runs/<test>-<UTC time>/
+        test.toml         the resolved test definition every site ran
+        model.json        the model the experimental site identified (model-based controllers)
+        numerical.log, experimental.log, emulator.log
+        numerical.mcap, experimental.mcap   each site's recording
+        summary.json      the outcome, the criteria, the loop's figures, the sites
+        *.png             the analysis of the recordings
+
+Exit status: 0 completed, 1 aborted or void (the reason is printed and in the summary), 2 a user
+mistake (before anything starts).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import random
+import subprocess
+import sys
+import time
+from datetime import datetime, timezone
+from pathlib import Path
+
+from rths.errors import UserError
+
+__all__ = ["register", "run", "start_sites"]
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "run", help="run a whole hybrid test: every site as its own process",
+        description="Run a distributed hybrid test from a test definition (default: benchmark case 1, "
+                    "El Centro x0.4, model-based-fffb, the emulator behind udp: CAN, in real time). "
+                    "The flags override the test file.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("test", nargs="?", metavar="TEST.toml", help="test definition (default: the built-in default test)")
+    mode = p.add_mutually_exclusive_group()
+    mode.add_argument("--lockstep", action="store_const", const="lockstep", dest="mode",
+                      help="each step waits for its measurement (deterministic)")
+    mode.add_argument("--realtime", action="store_const", const="realtime", dest="mode",
+                      help="the experimental site holds a fixed-rate clock")
+    p.add_argument("--rate", type=float, metavar="HZ", help="loop rate (test.rate_hz)")
+    p.add_argument("--case", type=int, metavar="N", help="vRTHS benchmark case 1..4 (structure.case)")
+    p.add_argument("--controller", metavar="NAME", help="controller (see `rths controllers`)")
+    p.add_argument("--record", metavar="R", help="ground motion: 'elcentro' or a .AT2 / .csv file")
+    p.add_argument("--scale", type=float, metavar="S", help="ground-motion scale factor")
+    p.add_argument("--duration", type=float, metavar="S", help="keep the first S seconds of the record")
+    p.add_argument("--policy", choices=["realtime", "continuous", "predicted"],
+                   help="time-scale policy of a real-time test (link.policy; implies --realtime): realtime, "
+                        "continuous (simulation time advances as data arrives) or predicted (Smith predictor)")
+    p.add_argument("--force", action="store_true",
+                   help="run a real-time coupling the pre-test check refuses (to confirm the prediction)")
+    p.add_argument("--wan-delay-ms", type=float, metavar="MS",
+                   help="put an emulated WAN between the numerical and the experimental site: its round trip "
+                        "(split equally between the directions)")
+    p.add_argument("--wan-jitter-ms", type=float, metavar="MS", help="standard deviation of the emulated round trip")
+    p.add_argument("--wan-loss", type=float, metavar="P", help="datagram loss probability (the sites then talk udp/)")
+    p.add_argument("--wan-profile", metavar="FILE", help="a WAN profile (TOML/JSON, rths.sites.distributed.wan.WanProfile) for each direction")
+    p.add_argument("--live", action="store_true",
+                   help="serve the run to the Foxglove app on ws://127.0.0.1 (a port of its own; the layout "
+                        "file is printed)")
+    p.add_argument("--live-port", type=int, default=0, metavar="N", help="the live view's port (0: any free one)")
+    p.add_argument("--json", metavar="FILE", help="also write the summary here")
+    p.add_argument("--check", action="store_true", help="validate the test definition, print it resolved, and exit")
+    p.add_argument("--runs-dir", default="runs", metavar="DIR", help="where run directories are made")
+    p.add_argument("--attach", action="store_true",
+                   help="start no processes: coordinate sites already started with `rths site` (on this or "
+                        "other machines), reached at the test's [sites] listen endpoints or --connect")
+    p.add_argument("--connect", action="append", metavar="EP",
+                   help="with --attach: a site's zenoh endpoint, repeatable (default: the test's [sites] listen entries)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--inject", metavar="SCENARIO@S", action="append",
+                   help="dry run of a fault, S seconds after the test starts running: kill:SITE, stop:SITE (SITE = "
+                        "numerical, experimental, emulator), cut:link, spike:link, can:drop, can:corrupt, can:flood, "
+                        "can:reboot, can:silence, diverge; summary.json says when it was detected and how the "
+                        "actuators ended (repeatable: several faults in one run)")
+    p.set_defaults(func=run, mode=None)
+
+
+def _definition(args):
+    from rths.config.definition import apply_overrides, default_test, load_test
+
+    defn = load_test(args.test) if args.test else default_test()
+    if args.policy and args.mode == "lockstep":
+        raise UserError("--policy is the time scale of a real-time test; drop --lockstep")
+    mode = "realtime" if args.policy else args.mode
+    return apply_overrides(defn, **{"test.mode": mode, "test.rate_hz": args.rate, "structure.case": args.case,
+                                    "controller.name": args.controller, "record.name": args.record,
+                                    "record.scale": args.scale, "test.duration_s": args.duration,
+                                    "link.policy": args.policy, "link.force": True if args.force else None,
+                                    "link.wan_delay_ms": args.wan_delay_ms, "link.wan_jitter_ms": args.wan_jitter_ms,
+                                    "link.wan_loss": args.wan_loss, "link.wan_profile": args.wan_profile})
+
+
+def _check_output(path: str | None, flag: str) -> None:
+    """An output file must be writable before anything runs (a typo must not lose a run)."""
+    if path is None:
+        return
+    p = Path(path)
+    if p.is_dir():
+        raise UserError(f"{flag} {path}: is a directory; give a file name")
+    if not p.parent.exists():
+        raise UserError(f"{flag} {path}: the directory {p.parent} does not exist")
+    if not os.access(p.parent, os.W_OK):
+        raise UserError(f"{flag} {path}: the directory {p.parent} is not writable")
+
+
+def _private_bus(bus: str) -> str:
+    """The default ``udp:`` group is shared by every run on the host: give this run its own."""
+    if bus != "udp:":
+        return bus
+    return f"udp:ff11::{random.randrange(0x100, 0xFFFF):x}@{random.randrange(40000, 60000)}"
+
+
+def _run_dir(root: str, name: str) -> Path:
+    stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ")
+    base = Path(root) / f"{name}-{stamp}"
+    path, i = base, 1
+    while path.exists():
+        i += 1
+        path = base.with_name(f"{base.name}-{i}")
+    path.mkdir(parents=True)
+    return path
+
+
+def start_sites(defn, run_dir: Path, *, relay: bool = False):
+    """Resolve endpoints and bus, write ``test.toml``, start the site processes.
+
+    ``relay``: put a link the run can cut between the numerical and the experimental site (an
+    in-process :class:`rths.sites.distributed.wan.TcpRelay` with the test's WAN profile, for fault injection)
+    instead of the ``wan`` process.  Returns ``(defn, {site: Popen})``, and with ``relay`` the
+    relay as a third item; the caller stops them.
+    """
+    from rths.bus.zenoh import free_port
+    from rths.emulator.host import die_with_parent
+    from rths.config.definition import apply_overrides, dump_toml
+
+    link = defn.link
+    wan = bool(link.wan_delay_ms or link.wan_jitter_ms or link.wan_loss or link.wan_profile) or relay
+    if relay and link.wan_loss:
+        raise UserError("--inject cut:link / spike:link cut a TCP link; drop link.wan_loss (a datagram link)")
+    secure = bool(defn.security.certs)
+    if secure and link.wan_loss:
+        raise UserError("security.certs: TLS runs over TCP; drop link.wan_loss (a datagram link)")
+    proto = "udp" if link.wan_loss else "tls" if secure else "tcp"
+    ex_port, relay_port = free_port(), free_port()
+    ex_ep = [f"{proto}/127.0.0.1:{ex_port}"]
+    nu_ep = [f"tcp/127.0.0.1:{free_port()}"]
+    # the numerical site reaches the experimental site through the emulated WAN, when there is one;
+    # the coordinator talks to both directly
+    via = [f"{proto}/127.0.0.1:{relay_port}"] if wan else ex_ep
+    defn = apply_overrides(defn.with_absolute_paths(), **{"experimental.bus": _private_bus(defn.experimental.bus)})
+    data = defn.model_dump(by_alias=True)
+    if secure:
+        nu_ep = [f"tls/127.0.0.1:{nu_ep[0].rpartition(':')[2]}"]
+    data["sites"]["experimental"] = {"listen": ex_ep + ([f"tcp/127.0.0.1:{free_port()}"] if proto == "udp" else []),
+                                     "connect": []}
+    data["sites"]["numerical"] = {"listen": nu_ep, "connect": via}
+    from rths.config.definition import parse_test
+
+    defn = parse_test(data, "resolved test", base_dir=defn.base_dir)
+    run_dir = run_dir.resolve()   # the sites may run in the test definition's folder
+    test_file = run_dir / "test.toml"
+    test_file.write_text(f"# resolved by rths run at {datetime.now(timezone.utc).isoformat()}\n"
+                         + (f"# relative paths are relative to {defn.base_dir}\n" if defn.base_dir else "")
+                         + dump_toml(defn))
+    py = [sys.executable, "-m", "rths"]
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    procs: dict[str, subprocess.Popen] = {}
+    cwd = defn.base_dir or None
+
+    def start(name: str, cmd: list[str]) -> None:
+        log = open(run_dir / f"{name}.log", "w")
+        procs[name] = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
+                                       env=env, cwd=cwd, preexec_fn=die_with_parent)
+        log.close()
+
+    relay_obj = None
+    if relay:
+        from rths.sites.distributed.wan import TcpRelay, WanProfile
+
+        profile = (WanProfile.load(defn.path(link.wan_profile)) if link.wan_profile else
+                   WanProfile(delay_ms=link.wan_delay_ms / 2.0, jitter_ms=link.wan_jitter_ms / 2 ** 0.5))
+        relay_obj = TcpRelay(relay_port, ex_port, profile).start()
+    elif wan:
+        start("wan", [sys.executable, "-m", "rths.sites.distributed.wan", "--listen", str(relay_port), "--connect", str(ex_port)]
+              + (["--udp"] if proto == "udp" else [])
+              + (["--profile", str(defn.path(link.wan_profile).resolve())] if link.wan_profile else
+                 ["--delay-ms", repr(link.wan_delay_ms / 2.0), "--jitter-ms", repr(link.wan_jitter_ms / 2 ** 0.5),
+                  "--loss", repr(link.wan_loss)]))
+    if defn.experimental.setup == "can" and defn.experimental.emulator:
+        start("emulator", py + ["site", "emulator", "--test", str(test_file)])
+    start("experimental", py + ["site", "experimental", "--test", str(test_file), "--run-dir", str(run_dir)])
+    start("numerical", py + ["site", "numerical", "--test", str(test_file), "--run-dir", str(run_dir)])
+    # which processes belong to this run (for the lab's operator, and for fault tests)
+    (run_dir / "sites.json").write_text(json.dumps({name: p.pid for name, p in procs.items()}, indent=2))
+    return (defn, procs, relay_obj) if relay else (defn, procs)
+
+
+def _connect(endpoints: list[str], procs: dict, run_dir: Path, timeout: float = 60.0, extra: dict | None = None):
+    """The coordinator's session to the sites; a site that dies while starting is named, with
+    the last line of its log, instead of a minute of waiting."""
+    from rths.bus.zenoh import open_session
+    from rths.errors import LinkSilentError
+
+    end = time.monotonic() + timeout
+    while True:
+        for name, proc in procs.items():
+            if proc.poll() is not None:
+                log = run_dir / f"{name}.log"
+                last = log.read_text().strip().splitlines()[-1:] if log.exists() else []
+                raise LinkSilentError(f"the {name} site exited while starting (status {proc.returncode})"
+                                      + (f": {last[0]}" if last else "") + f"; see {log}")
+        try:
+            return open_session([], endpoints, timeout=min(2.0, max(0.2, end - time.monotonic())), extra=extra)
+        except LinkSilentError:
+            if time.monotonic() > end:
+                raise
+
+
+def _stop(procs: dict, timeout: float = 10.0) -> dict:
+    """Wait for the sites, then SIGTERM, then SIGKILL; the emulator last."""
+    end = time.monotonic() + timeout
+    codes = {}
+    services = ("emulator", "wan")   # they serve until told to stop
+    for name in [n for n in procs if n not in services] + [n for n in procs if n in services]:
+        proc = procs[name]
+        if name in services:
+            proc.terminate()
+        try:
+            proc.wait(max(0.1, end - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            proc.terminate()
+            try:
+                proc.wait(5)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait(5)
+        codes[name] = proc.returncode
+    return codes
+
+
+class _Progress:
+    """A progress bar on a terminal, status lines otherwise (and never with --quiet)."""
+
+    def __init__(self, quiet: bool) -> None:
+        self.quiet = quiet
+        self.tty = sys.stderr.isatty()
+        self.bar = None
+        self._last = 0.0
+
+    def __call__(self, site: str, state: str, body: dict) -> None:
+        if self.quiet:
+            return
+        if state == "running" and "k" in body:
+            k, n = body["k"], body["n"]
+            if self.tty:
+                if self.bar is None:
+                    from tqdm import tqdm
+
+                    self.bar = tqdm(total=n, unit="step", unit_scale=True, file=sys.stderr, desc="run")
+                self.bar.update(k - self.bar.n)
+            elif time.monotonic() - self._last > 5.0:
+                self._last = time.monotonic()
+                print(f"rths run: step {k}/{n} ({100 * k / max(n, 1):.0f} %)", file=sys.stderr, flush=True)
+            return
+        if state in ("running", "ready"):
+            return
+        self.close()
+        extra = body.get("reason") or "; ".join(body.get("reasons", []))
+        print(f"rths run: {site}: {state}" + (f" ({extra})" if extra else ""), file=sys.stderr, flush=True)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+            self.bar = None
+
+
+def _summary_text(summary: dict) -> str:
+    crit, loop = summary["criteria"], summary["loop"]
+    keys = [k for k in ("J1", "J1_signed", "J2", "J2_true", "J2_floor", "J3", "J4", "J5", "J6", "J7", "J8", "J9")
+            if k in crit]
+
+    def fmt(v):
+        return f"{v:.3f}" if isinstance(v, (int, float)) and not isinstance(v, bool) else "-"
+
+    lines = [f"test {summary['test']} ({summary['mode']}): {summary['state'].upper()}"
+             + (f": {summary['reason']}" if summary.get("reason") else "")]
+    if keys:
+        lines.append("  " + "  ".join(f"{k} {fmt(crit.get(k))}" for k in keys) + "   (J1 ms, J2-J9 %)")
+    if isinstance(crit.get("peak_drift_m"), list):   # the MR damper building
+        drifts = ", ".join(f"{1e3 * d:.2f}" for d in crit["peak_drift_m"])
+        lines.append(f"  building ({crit.get('strategy')}): peak drifts {drifts} mm, normalised peak drift "
+                     f"{fmt(crit.get('normalised_peak_drift'))} (uncontrolled = 1)")
+    lat = loop.get("latency_us") or {}
+    lines.append(f"  steps {loop.get('steps', 0)}, late targets {loop.get('late_targets', 0)}, predicted "
+                 f"{loop.get('predicted_steps', 0)}, missed cycles {loop.get('missed_cycles', 0)}, link round trip "
+                 f"p50 {fmt(lat.get('p50'))} us p99 {fmt(lat.get('p99'))} us max {fmt(lat.get('max'))} us")
+    link = summary.get("link") or {}
+    if link:
+        lines.append(f"  link check: {link.get('advice')}" + ("  [forced]" if link.get("forced") else ""))
+    if loop.get("policy") and loop["policy"] != "lockstep":
+        extra = f", {loop['slowdown']:.2f}x slower than real time" if loop.get("slowdown") else ""
+        smith = loop.get("smith_model_error")
+        extra += f", Smith model error {100 * smith:.1f} %" if isinstance(smith, float) and smith == smith else ""
+        lines.append(f"  policy {loop['policy']}: held {loop.get('held_steps', 0)} steps{extra}")
+    lines.append(f"  run directory {summary['run_dir']}")
+    return "\n".join(lines)
+
+
+def _experiment(args) -> int | None:
+    """``rths run`` of one of the seed's experiments (MR damper, shake table, multi-actuator):
+    their own runner, in process; None when the definition is an RTHS of the distributed sites."""
+    import tomllib
+
+    from rths.experiments import experiment_kind, run_experiment
+
+    if not args.test or not Path(args.test).is_file():
+        return None
+    try:
+        data = tomllib.loads(Path(args.test).read_text())
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError):
+        return None   # load_test names the problem
+    kind = experiment_kind(data)
+    if kind is None:
+        return None
+    if getattr(args, "inject", None):
+        raise UserError(f"--inject: {args.test} is a {kind} experiment run in one process; fault injection needs the "
+                        "distributed sites (an RTHS test definition)")
+    if args.check:
+        print(f"rths run --check: {args.test} is a {kind} experiment (rths benchmark {kind} checks it as it runs)",
+              file=sys.stderr)
+        return 0
+    _check_output(args.json, "--json")
+    name = (data.get("test") or {}).get("name", kind)
+    run_dir = _run_dir(args.runs_dir, str(name))
+    t0 = time.monotonic()
+    result = run_experiment(args.test, kind, run_dir)
+    summary = {"test": name, "mode": "lockstep (one process: the experiment's own runner)", "experiment": kind,
+               "state": "completed", "reason": None, "results": result, "wall_s": time.monotonic() - t0,
+               "run_dir": str(run_dir)}
+    text = json.dumps(summary, indent=2, default=str)
+    (run_dir / "summary.json").write_text(text)
+    if args.json:
+        Path(args.json).write_text(text)
+    print(f"experiment {kind} ({name}): completed in {summary['wall_s']:.1f} s; results in {run_dir}/summary.json")
+    return 0
+
+
+def run(args) -> int:
+    from rths.sites.distributed.coordinator import Coordinator
+    from rths.sites.distributed.experimental import check_experimental
+    from rths.sites.distributed.numerical import check_numerical
+    from rths.config.definition import dump_toml
+
+    from rths.sites.lab.faults import parse_injection
+
+    done = _experiment(args)
+    if done is not None:
+        return done
+    defn = _definition(args)
+    _check_output(args.json, "--json")
+    injections = [parse_injection(text) for text in args.inject or []]
+    if args.check:
+        _, reasons = check_numerical(defn)
+        reasons += check_experimental(defn)
+        if reasons:
+            raise UserError("; ".join(reasons))
+        print(dump_toml(defn))
+        print(f"rths run --check: {args.test or 'the default test'} is valid", file=sys.stderr)
+        return 0
+    if args.connect and not args.attach:
+        raise UserError("--connect is for --attach (coordinating sites started with `rths site`)")
+    for injection in injections:
+        _check_injection(injection, defn, args.attach)
+    from rths.sites.distributed.secure import session_extra
+
+    extra = session_extra(defn, "coordinator")
+    run_dir = _run_dir(args.runs_dir, defn.test.name)
+    relay = None
+    if args.attach:
+        procs = {}
+        endpoints = args.connect or [ep for ep in defn.sites.experimental.listen + defn.sites.numerical.listen
+                                     if not ep.endswith(":0")]
+        if len(endpoints) < 2:
+            raise UserError("--attach: give both sites' endpoints (--connect tcp/HOST:PORT twice, or [sites] listen "
+                            "entries with ports in the test definition)")
+    elif any(inj.kind in ("cut", "spike") for inj in injections):
+        defn, procs, relay = start_sites(defn, run_dir, relay=True)
+        endpoints = [ep for ep in defn.sites.experimental.listen if ep.startswith(("tcp/", "tls/"))][:1] + defn.sites.numerical.listen
+    else:
+        defn, procs = start_sites(defn, run_dir)
+        endpoints = [ep for ep in defn.sites.experimental.listen if ep.startswith(("tcp/", "tls/"))][:1] + defn.sites.numerical.listen
+    progress = _Progress(args.quiet)
+    outcome = None
+    session = coordinator = live = tap = None
+    injectors: list = []
+    actuators_probe = None
+    t0 = time.monotonic()
+    try:
+        session = _connect(endpoints, procs, run_dir, extra=extra)
+        coordinator = Coordinator(defn, session, on_event=progress)
+        if injections:
+            from rths.sites.lab.faults import Injector
+
+            nodes = defn.experimental.nodes or _node_ids(defn) if defn.experimental.setup == "can" else []
+            injectors = [Injector(inj, procs, coordinator, relay=relay, bus_url=defn.experimental.bus,
+                                  node_ids=nodes).start() for inj in injections]
+        if args.live:
+            from rths.sites.recording.live import LAYOUT_PATH, LiveView, WireTap
+
+            live = LiveView(args.live_port)
+            tap = WireTap(session, defn.test.name, live, defn.dt)
+            print(f"rths run: live view on {live.url} (Foxglove: open connection, Foxglove WebSocket; layout "
+                  f"{LAYOUT_PATH})", file=sys.stderr, flush=True)
+        outcome = coordinator.run()
+    except KeyboardInterrupt:
+        if coordinator is not None:
+            coordinator.command("abort", reason="interrupted")
+        raise
+    finally:
+        progress.close()
+        if injectors:   # the nodes' state first: a stopped site is continued only after
+            actuators_probe = _probe_actuators(defn, procs, outcome, injectors[0])
+            for injector in injectors:
+                injector.close()
+        if tap is not None:
+            tap.close()
+        if live is not None:
+            live.close()
+        if coordinator is not None:
+            coordinator.close()
+        if session is not None:
+            session.close()
+        codes = _stop(procs)
+        if relay is not None:
+            relay.stop()
+    summary = {
+        "test": defn.test.name, "mode": defn.test.mode, "rate_hz": defn.test.rate_hz,
+        "state": outcome.state, "reason": outcome.reason,
+        "criteria": outcome.criteria, "loop": outcome.loop,
+        "sites": {name: {"pid": procs[name].pid, "exit_code": codes.get(name),
+                         "log": f"{name}.log",
+                         "mcap": f"{name}.mcap" if (run_dir / f"{name}.mcap").exists() else None,
+                         "recording": (outcome.reports.get(name) or {}).get("recording"),
+                         "final_state": (outcome.reports.get(name) or {}).get("outcome")
+                         or ("stopped" if name in ("emulator", "wan") else None)}
+                  for name in procs},
+        "actuators": (outcome.reports.get("experimental") or {}).get("actuators")
+        or (f"{actuators_probe['state']} (read from the nodes; the experimental site did not report)"
+            if actuators_probe else None),
+        "rest": (outcome.reports.get("experimental") or {}).get("rest"),
+        "energy": (outcome.reports.get("experimental") or {}).get("energy"),
+        "can": (outcome.reports.get("experimental") or {}).get("can"),
+        "link": outcome.link,
+        "accepted": outcome.accepted,
+        "events": outcome.events,
+        "wall_s": time.monotonic() - t0,
+        "run_dir": str(run_dir),
+    }
+    if injectors:
+        rows = [_injection_summary(inj.injection, inj, outcome, actuators_probe) for inj in injectors]
+        summary["inject"] = rows[0]
+        if len(rows) > 1:
+            summary["injections"] = rows
+    text = json.dumps(summary, indent=2, default=str)
+    (run_dir / "summary.json").write_text(text)
+    if args.json:
+        Path(args.json).write_text(text)
+    _analyze(run_dir, args.quiet)
+    print(_summary_text(summary))
+    return 0 if outcome.state == "completed" else 1
+
+
+def _node_ids(defn) -> list[int]:
+    from rths.emulator.host import node_ids
+    from rths.sites.distributed.experimental import emulator_config
+
+    return node_ids(emulator_config(defn))
+
+
+def _check_injection(injection, defn, attach: bool) -> None:
+    """A scenario this run can carry out, or a one-line refusal before anything starts."""
+    if attach and injection.kind in ("kill", "stop", "cut", "spike"):
+        raise UserError(f"--inject {injection.scenario}: with --attach the sites are not this run's processes")
+    if injection.kind == "can" and defn.experimental.setup != "can":
+        raise UserError(f"--inject {injection.scenario}: the test's experimental setup is emulated in process; "
+                        "set experimental.setup = \"can\"")
+    if injection.target == "emulator" and not (defn.experimental.setup == "can" and defn.experimental.emulator):
+        raise UserError(f"--inject {injection.scenario}: this run starts no emulator process")
+    if injection.target == "drop" and not defn.experimental.emulator:
+        raise UserError("--inject can:drop: the emulator host drops the frames; this run starts none")
+
+
+def _probe_actuators(defn, procs: dict, outcome, injector) -> dict | None:
+    """After a fault: the nodes' device state, read over the bus (the lab's operator console),
+    when the emulator is still up.  When the experimental site is dead the nodes are watched until
+    their set-point watchdog has put them out of ACTIVE (or 5 s); returns ``{"state", "after_s"}``
+    (seconds from the injection) or None."""
+    emu = procs.get("emulator")
+    if emu is None or emu.poll() is not None or defn.experimental.setup != "can":
+        return None
+    from rths.sites.lab.faults import CanFaultInjector, wait_until
+
+    exp = procs.get("experimental")
+    # the experimental site ramps and holds before it leaves: read the states after that
+    if exp is not None and outcome is not None and "experimental" in outcome.reports:
+        wait_until(lambda: exp.poll() is not None, 15.0)
+    try:
+        console = CanFaultInjector(defn.experimental.bus, defn.experimental.nodes or _node_ids(defn))
+    except Exception:  # noqa: BLE001 - the probe is a convenience of the report
+        return None
+    try:
+        end = time.monotonic() + 5.0
+        while True:
+            states = set(console.states().values())
+            if "ACTIVE" not in states or time.monotonic() > end:
+                break
+            time.sleep(0.05)
+    finally:
+        console.close()
+    t_inj = getattr(injector, "injected_at", None)
+    after = None if t_inj is None else round(injector.coordinator.elapsed() - t_inj, 3)
+    return {"state": ",".join(sorted(states)), "after_s": after}
+
+
+def _injection_summary(injection, injector, outcome, probe) -> dict:
+    """The scenario, when it was injected and detected, and by whom (coordinator clock, s)."""
+    out = {"scenario": injection.scenario, "at_s": injection.at_s, "detail": getattr(injector, "detail", None),
+           "error": getattr(injector, "error", None), "injected_at_s": None, "detected_at_s": None,
+           "detection_s": None, "detected_by": None, "device_state_after": probe}
+    t_inj = getattr(injector, "injected_at", None)
+    if t_inj is None or outcome is None:
+        return out
+    out["injected_at_s"] = round(t_inj, 4)
+    out["injected_unix"] = getattr(injector, "injected_unix", None)   # to find it in the recordings' log times
+    t0 = (outcome.reports.get("experimental") or {}).get("clock_t0_unix")
+    if t0 is not None and out["injected_unix"] is not None:
+        out["test_time_s"] = round(out["injected_unix"] - t0, 4)   # since the lab's clock started
+    out["site_stopped_s"] = None   # the experimental site began its soft stop (HOLD, ramp to rest)
+    for t, site, state, detail in outcome.events:
+        if site not in ("numerical", "experimental") or state not in ("stopping", "finished", "gone") or t < t_inj - 1e-3:
+            continue
+        if state == "finished" and outcome.state == "completed":
+            continue
+        if out["detected_at_s"] is None:
+            out["detected_at_s"], out["detection_s"] = t, round(max(0.0, t - t_inj), 4)
+            out["detected_by"] = f"{site}: {detail}" if detail else site
+        if site == "experimental" and state in ("stopping", "finished") and out["site_stopped_s"] is None:
+            out["site_stopped_s"] = round(max(0.0, t - t_inj), 4)
+    late = (outcome.loop or {}).get("late_data") or {}
+    if out["detected_at_s"] is None and outcome.state == "completed":
+        out["detected_by"] = "not a fault that ends the test" + (f" (late data: {late})" if late else "")
+    return out
+
+
+def _analyze(run_dir: Path, quiet: bool) -> None:
+    """Plots of the recordings into the run directory (a failure here never fails the run)."""
+    try:
+        from rths.sites.recording.analyze import analyze
+
+        analyze(run_dir, plots_dir=run_dir)
+    except Exception as exc:  # noqa: BLE001 - the run is recorded; the plots are a convenience
+        if not quiet:
+            print(f"rths run: the analysis plots failed ({exc}); run `rths analyze {run_dir}`", file=sys.stderr)

@@ -1,0 +1,117 @@
+"""``rths site numerical|experimental|emulator``: one site of a test, for sites on different machines.
+
+``rths run`` starts all three on one machine; to span two labs, start each where it belongs with
+the same test definition and the endpoints between them (the experimental site listens, the
+numerical site connects to it, the coordinator connects to both)::
+
+    lab A$ rths site experimental --test test.toml --listen tcp/0.0.0.0:7447
+    lab A$ rths site emulator --test test.toml          # or real CiA 408 nodes on the bus
+    lab B$ rths site numerical --test test.toml --listen tcp/0.0.0.0:7448 --connect tcp/LAB_A:7447
+    lab B$ rths run test.toml --attach --connect tcp/LAB_A:7447 --connect tcp/127.0.0.1:7448
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import signal
+import sys
+from pathlib import Path
+
+from rths.errors import UserError
+
+__all__ = ["register", "run"]
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "site", help="run one site of a test (numerical, experimental or emulator)",
+        description="Run one site of a test as its own process: the numerical substructure, the "
+                    "experimental site (controller, CAN master, limits), or the emulated lab's actuator "
+                    "controllers. `rths run` starts all of them on one machine.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("role", choices=["numerical", "experimental", "emulator"], help="which site")
+    p.add_argument("--test", required=True, metavar="TEST.toml", help="the test definition (the same file at every site)")
+    p.add_argument("--listen", action="append", metavar="EP",
+                   help="zenoh endpoint to listen on, repeatable (default: the test's [sites] entry)")
+    p.add_argument("--connect", action="append", metavar="EP",
+                   help="zenoh endpoint to connect to, repeatable (default: the test's [sites] entry; "
+                        "the numerical site connects to the experimental site's)")
+    p.add_argument("--run-dir", metavar="DIR", help="where the site writes its recording and model (default: none)")
+    p.add_argument("--spawn-emulator", action="store_true",
+                   help="experimental: start the emulator behind the bus too (rths run starts it separately)")
+    p.add_argument("--start-timeout", type=float, default=60.0, metavar="S",
+                   help="seconds to wait for the peers at start")
+    p.set_defaults(func=run)
+
+
+def _interrupt(signum, frame):  # noqa: ARG001
+    raise KeyboardInterrupt
+
+
+def _endpoints(args, defn, role: str) -> tuple[list[str], list[str]]:
+    from rths.bus.zenoh import check_endpoint
+
+    mine = getattr(defn.sites, role)
+    listen = args.listen if args.listen else list(mine.listen)
+    connect = args.connect if args.connect else list(mine.connect)
+    if role == "numerical" and not connect:
+        connect = [ep for ep in defn.sites.experimental.listen if not ep.endswith(":0")]
+        if not connect:
+            raise UserError("numerical: give --connect tcp/HOST:PORT of the experimental site "
+                            "(or [sites.experimental] listen with a port in the test definition)")
+    for ep in listen:
+        check_endpoint(ep, field="--listen")
+    for ep in connect:
+        check_endpoint(ep, field="--connect")
+    if any(ep.endswith(":0") for ep in listen) and role == "experimental":
+        raise UserError("experimental: --listen needs a port (tcp/HOST:PORT) so the other sites can connect")
+    return listen, connect
+
+
+def run(args) -> int:
+    from rths.config.definition import load_test
+
+    defn = load_test(args.test)
+    # stop cleanly on SIGTERM (rths run ends its sites this way): the finally blocks put the
+    # actuators in HOLD and close the recording
+    signal.signal(signal.SIGTERM, _interrupt)
+    logging.getLogger("rths").setLevel(logging.INFO)
+    # The loop shares the GIL with the recorder's writer thread and zenoh's callbacks: at the
+    # default 5 ms switch interval a waking loop can wait a whole interval for a busy writer, which
+    # is five periods at 1024 Hz.  At 100 us the writer gives the GIL back within a tenth of one.
+    sys.setswitchinterval(1e-4)
+    run_dir = Path(args.run_dir) if args.run_dir else None
+    if run_dir is not None and not run_dir.is_dir():
+        raise UserError(f"--run-dir {run_dir}: no such directory")
+    if args.role == "emulator":
+        return _emulator(defn)
+    listen, connect = _endpoints(args, defn, args.role)
+    print(f"rths site {args.role}: test {defn.test.name}, listening on {', '.join(listen) or '-'}"
+          + (f", connecting to {', '.join(connect)}" if connect else ""), file=sys.stderr, flush=True)
+    if args.role == "numerical":
+        from rths.sites.distributed.numerical import serve_numerical
+
+        return serve_numerical(defn, listen=listen, connect=connect, run_dir=run_dir,
+                               start_timeout=args.start_timeout)
+    from rths.sites.distributed.experimental import serve_experimental
+
+    return serve_experimental(defn, listen=listen, connect=connect, run_dir=run_dir,
+                              spawn_emulator=args.spawn_emulator, start_timeout=args.start_timeout)
+
+
+def _emulator(defn) -> int:
+    """The emulated lab's actuator controllers on the test's bus (what ``rths emulator`` runs)."""
+    import threading
+
+    from rths.emulator.host import serve_emulator
+    from rths.sites.distributed.experimental import emulator_config
+
+    if defn.experimental.setup != "can":
+        raise UserError("emulator: the test's experimental.setup is 'emulated' (the plant runs inside the "
+                        "experimental site); an emulator process serves setup = 'can' only")
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    serve_emulator(defn.experimental.bus, emulator_config(defn), stop=stop)
+    return 0

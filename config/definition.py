@@ -1,0 +1,533 @@
+"""Test definitions: one TOML file says what a hybrid test is, for every site.
+
+A test definition names the structure and its integrator, the ground motion, the controller (and
+its model, or how the experimental site identifies one), the experimental setup (emulated in
+process, or CAN nodes behind a bus URL), the mode (lockstep or real time) and rate, and where the
+sites listen.  Every site reads the same file (the coordinator sends its digest with the
+proposal), checks it against its own limits, and answers before anything moves.  Unknown or wrong
+fields are errors that name the field and the fix (pydantic).
+
+Example (``examples/vrths_case1.toml``)::
+
+    [test]
+    name = "vrths-case1"
+    mode = "realtime"          # or "lockstep"
+    rate_hz = 1024
+
+    [structure]
+    kind = "vrths"
+    case = 1
+    integrator = "rk4"
+
+    [record]
+    name = "elcentro"          # or a PEER .AT2 / two-column .csv file
+    scale = 0.4
+
+    [controller]
+    name = "model-based-fffb"  # designed from a model identified at the experimental site
+
+    [experimental]
+    setup = "can"              # or "emulated" (the plant in the experimental site's process)
+    bus = "udp:"
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import re
+import tomllib
+from pathlib import Path
+from typing import Any, Literal, Optional
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from rths.errors import UserError
+
+__all__ = ["TestDefinition", "load_test", "parse_test", "default_test", "dump_toml", "digest",
+           "apply_overrides"]
+
+_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
+
+
+class _Section(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class TestSection(_Section):
+    """``[test]``: name (the test id on the wire), mode, rate, duration."""
+
+    name: str = "vrths-case1"
+    mode: Literal["realtime", "lockstep"] = "realtime"
+    # the seed's experiments run in one process unless they ask for the distributed sites
+    # (rths.experiments); every other test runs through them
+    sites: Literal["distributed"] = "distributed"
+    rate_hz: float = Field(1024.0, gt=0)
+    duration_s: Optional[float] = Field(None, gt=0, description="keep the first S seconds of the record")
+
+    @field_validator("name")
+    @classmethod
+    def _name(cls, v: str) -> str:
+        if not _ID.match(v):
+            raise ValueError("use 1-64 letters, digits, '-', '_' or '.', starting with a letter or digit")
+        return v
+
+    @field_validator("rate_hz")
+    @classmethod
+    def _rate(cls, v: float) -> float:
+        if not (math.isfinite(v) and 64.0 <= v <= 65536.0):
+            raise ValueError("give a loop rate between 64 and 65536 Hz (the benchmark runs at 4096)")
+        return v
+
+
+class StructureSection(_Section):
+    """``[structure]``: the numerical substructure (a vRTHS benchmark case, an OpenSees model, or
+    the three-storey building of the MR damper test, :mod:`rths.experiments.mr_damper`)."""
+
+    kind: Literal["vrths", "opensees", "mr-damper-building"] = "vrths"
+    case: int = Field(1, ge=1, le=4)
+    damping: Optional[float] = Field(None, gt=0, lt=1, description="mr-damper-building: modal damping ratio (0.02)")
+    integrator: Optional[str | dict] = Field(None, description='default "rk4" (vrths); the script\'s own (opensees)')
+    # an OpenSees model (rths.structures.opensees): the script and the interface DOFs
+    opensees: Optional[str] = None
+    interface: Optional[list[list[int]]] = None
+    record_dofs: Optional[list[list[int]]] = Field(None, alias="record")
+    ground_motion_dof: Optional[int] = Field(None, ge=1, le=6)
+
+    model_config = ConfigDict(extra="forbid", populate_by_name=True)
+
+    @model_validator(mode="after")
+    def _kind(self) -> "StructureSection":
+        if self.opensees is not None and self.kind == "vrths":
+            self.kind = "opensees"
+        if self.kind == "opensees" and not self.opensees:
+            raise ValueError('kind = "opensees" needs opensees = "model.py" (the openseespy script)')
+        if self.damping is not None and self.kind != "mr-damper-building":
+            raise ValueError('damping is the modal damping of kind = "mr-damper-building"; remove it')
+        return self
+
+
+class RecordSection(_Section):
+    """``[record]``: the ground motion."""
+
+    name: str = "elcentro"
+    scale: float = Field(0.4, gt=0)
+    units: Optional[Literal["g", "m/s2"]] = None
+
+    @field_validator("scale")
+    @classmethod
+    def _scale(cls, v: float) -> float:
+        if not (math.isfinite(v) and 0 < v <= 10):
+            raise ValueError("give a positive scale factor up to 10 (the benchmark uses 0.4)")
+        return v
+
+
+def known_controller(name: str, also: str = "") -> str:
+    """``name`` if it is a registered controller; else the error that lists them (and ``also``)."""
+    from rths.controllers.base import available
+
+    names = available()
+    if name not in names:
+        raise ValueError(f"unknown controller {name!r}; choose one of: {', '.join(names)}{also}")
+    return name
+
+
+class ControllerSection(_Section):
+    """``[controller]``: the outer-loop controller and its model."""
+
+    name: str = "model-based-fffb"
+    options: dict[str, Any] = Field(default_factory=dict)
+    model: Optional[str] = Field(None, description="an identified model file; default: identify at the experimental site")
+
+    @field_validator("name")
+    @classmethod
+    def _known(cls, v: str) -> str:
+        return known_controller(v)
+
+
+class IdentificationSection(_Section):
+    """``[identification]``: how the experimental site identifies its plant before the test."""
+
+    duration_s: float = Field(40.0, gt=0, le=600)
+    amplitude_m: float = Field(0.4e-3, gt=0, le=5e-3)
+    band_hz: tuple[float, float] = (0.1, 100.0)
+    orders: tuple[int, int] = (0, 5)
+    fit_band_hz: tuple[float, float] = (0.25, 80.0)
+    seed: int = Field(12345, ge=0)
+    current_A: Optional[float] = Field(None, ge=0, description="an MR damper specimen: the current it runs at "
+                                       "(default 1 A)")
+
+    @model_validator(mode="after")
+    def _bands(self) -> "IdentificationSection":
+        for name in ("band_hz", "fit_band_hz"):
+            lo, hi = getattr(self, name)
+            if not 0 < lo < hi:
+                raise ValueError(f"{name}: give [low, high] with 0 < low < high, got [{lo}, {hi}]")
+        if not 0 <= self.orders[0] < self.orders[1] <= 12:
+            raise ValueError(f"orders: give [numerator, denominator] with 0 <= num < den <= 12, got {list(self.orders)}")
+        return self
+
+
+class SpecimenSection(_Section):
+    """``[experimental] specimen``: a physical specimen beyond the benchmark's (the MR damper)."""
+
+    kind: Literal["mr_damper"] = "mr_damper"
+    params: Literal["large-scale"] = "large-scale"
+
+
+class DriverSection(_Section):
+    """``[experimental.driver]``: the MR damper's current driver (its own CAN node)."""
+
+    node_id: int = Field(2, ge=1, le=127)
+    time_constant: float = Field(0.025, gt=0, le=1, description="s, first-order current response")
+    rated_current: float = Field(2.5, gt=0, le=20, description="A, the driver's current limit")
+    setpoint_range: float = Field(5.0, gt=0, le=40, description="A, set-points beyond the rating over-drive")
+
+
+class ExperimentalSection(_Section):
+    """``[experimental]``: the setup, its noise seed, and the test's limits."""
+
+    setup: Literal["can", "emulated"] = "can"
+    bus: str = "udp:"
+    emulator: bool = Field(True, description="rths run starts the emulator process (false: nodes are already on the bus)")
+    emulator_config: Optional[str] = None
+    nodes: Optional[list[int]] = None
+    seed: int = Field(0, ge=0, le=2 ** 32 - 1)
+    noise: bool = True
+    perturbed_seed: Optional[int] = Field(None, ge=0)
+    actuator_rate_hz: Optional[float] = Field(None, gt=0, description="multi-rate: the lab's loop rate, a multiple of test.rate_hz")
+    stroke_m: float = Field(7e-3, gt=0)
+    velocity_mps: float = Field(0.3, gt=0)
+    force_N: float = Field(8900.0, gt=0)
+    heartbeat_timeout_s: float = Field(0.5, gt=0)
+    # On a machine with fewer idle cores than busy processes a clock that spins its whole period
+    # starves the numerical site (2 cores: the lab's clock, the emulator and the numerical site).
+    spin_us: float = Field(400.0, ge=0, le=1e6, description="the lab's clock sleeps until this long before each "
+                           "tick, then spins (1e6: spin the whole period, for a machine with a core to spare)")
+    emulator_spin_us: float = Field(400.0, ge=0, le=1e6, description="the emulator polls the bus this long "
+                                    "either side of the SYNC it expects, and blocks otherwise")
+    specimen: Optional[SpecimenSection] = None
+    driver: Optional[DriverSection] = None
+
+    @model_validator(mode="after")
+    def _driver(self) -> "ExperimentalSection":
+        if self.driver is not None and self.specimen is None:
+            raise ValueError('driver: a current driver drives an MR damper; give specimen = {kind = "mr_damper"}')
+        return self
+
+    @field_validator("bus")
+    @classmethod
+    def _bus(cls, v: str) -> str:
+        from rths.bus.can import parse_bus_url
+
+        parse_bus_url(v)
+        return v
+
+
+class LinkSection(_Section):
+    """``[link]``: the time-scale policy of a real-time test and the link between the sites.
+
+    ``policy``: ``realtime`` (the experimental site's clock, late targets extrapolated, then held,
+    then the test aborts); ``continuous`` (distributed continuous testing, Mosqueda, Stojadinovic
+    & Mahin 2007: the actuator moves in real time, simulation time advances as data arrives);
+    ``predicted`` (a Smith predictor at the numerical site behind a jitter buffer at the lab).
+    The coordinator measures the link first and refuses ``realtime`` where the partition's
+    critical delay is below the link's round trip, unless ``force``.  ``wan_*`` put an emulated
+    wide-area link between the sites (``rths run`` only; :mod:`rths.sites.distributed.wan`): the round trip
+    (split equally between the two directions) and its jitter, in ms.
+    """
+
+    policy: Literal["realtime", "continuous", "predicted"] = "realtime"
+    force: bool = False
+    wan_delay_ms: float = Field(0.0, ge=0, le=5000, description="emulated round trip (ms)")
+    wan_jitter_ms: float = Field(0.0, ge=0, le=5000)
+    wan_loss: float = Field(0.0, ge=0, lt=1)
+    wan_profile: Optional[str] = None
+    probes: int = Field(200, ge=10, le=100000)
+    safety_ms: float = Field(0.0, ge=0)
+    extrapolate_ms: float = Field(10.0, ge=0, description="a late target is extrapolated this long, then held")
+    hold_ms: float = Field(100.0, ge=0, description="then held this long, then the test aborts")
+    playout_margin_ms: float = Field(2.0, ge=0)
+    extrapolation_limit: float = Field(0.6, gt=0, le=1)
+    max_hold_s: float = Field(10.0, gt=0)
+    pace: Optional[int] = Field(None, ge=1, description="continuous: actuator periods per step (default: from the link)")
+
+
+class SiteEndpoints(_Section):
+    """Where one site listens and whom it connects to (zenoh endpoints)."""
+
+    listen: list[str] = Field(default_factory=lambda: ["tcp/127.0.0.1:0"])
+    connect: list[str] = Field(default_factory=list)
+
+    @field_validator("listen", "connect")
+    @classmethod
+    def _endpoints(cls, v: list[str]) -> list[str]:
+        from rths.bus.zenoh import check_endpoint
+
+        return [check_endpoint(ep) for ep in v]
+
+
+class SitesSection(_Section):
+    """``[sites]``: endpoints of the sites (defaults: loopback, ports chosen by ``rths run``)."""
+
+    numerical: SiteEndpoints = Field(default_factory=SiteEndpoints)
+    experimental: SiteEndpoints = Field(default_factory=SiteEndpoints)
+    coordinator: SiteEndpoints = Field(default_factory=lambda: SiteEndpoints(listen=[]))
+    link_timeout_s: float = Field(5.0, gt=0, description="a peer silent this long aborts the test")
+
+
+class SafetySection(_Section):
+    """``[safety]``: the experimental site's interlocks (:mod:`rths.sites.lab.safety`).
+
+    The targets are bounded by ``experimental.stroke_m`` and ``velocity_mps`` and by the
+    acceleration and increment here; the measured force by ``force_margin`` times
+    ``experimental.force_N`` (the site stops the test before the node's own force limit).  The
+    energy stability indicator (Galmez & Fermandois 2020) fires when the interface's loss factor
+    over ``energy_window_s`` exceeds ``energy_threshold`` with at least ``energy_min_J`` created;
+    ``rest_velocity_mps`` bounds the ramp to rest after a soft abort; ``device_watchdog_ms`` is the
+    CAN node's set-point watchdog (default: 20 periods, at least 50 ms, in real time; 1 s in lockstep).
+    """
+
+    energy: bool = Field(True, description="run the energy stability indicator every step")
+    energy_threshold: float = Field(0.2, gt=0, le=10, description="loss factor that aborts the test")
+    energy_window_s: float = Field(0.5, gt=0, le=60, description="at least one period of the first mode")
+    energy_min_J: float = Field(0.05, ge=0)
+    max_acceleration_mps2: Optional[float] = Field(None, gt=0, description="largest |a_d| of a target")
+    max_increment_m: Optional[float] = Field(None, gt=0, description="largest change of x_d in one step")
+    force_margin: float = Field(0.95, gt=0, le=1, description="the site stops at this share of force_N")
+    rest_velocity_mps: float = Field(0.01, gt=0, le=0.3, description="ramp to rest after a soft abort")
+    device_watchdog_ms: Optional[float] = Field(None, ge=0, le=60000, description="0 leaves it off")
+
+
+class SemiActiveSection(_Section):
+    """``[semiactive]``: the MR damper's semi-active law, run in the numerical site; its current
+    set-point travels with every trial (:mod:`rths.controllers.semiactive`)."""
+
+    law: Literal["passive-off", "passive-on", "clipped-optimal"] = "clipped-optimal"
+    command_shaping: bool = Field(False, description="over-driving and back-driving (Jiang & Christenson 2012)")
+    q_drift: float = Field(1.0, gt=0, description="LQR weight on the storey drifts (10 mm) against the force (100 kN)")
+
+    @model_validator(mode="after")
+    def _shaping(self) -> "SemiActiveSection":
+        if self.command_shaping and self.law != "clipped-optimal":
+            raise ValueError('command_shaping applies to law = "clipped-optimal" only')
+        return self
+
+
+class SecuritySection(_Section):
+    """``[security]``: mutual TLS and access control between the sites (:mod:`rths.bus.security`).
+
+    ``certs``: the directory ``rths certs`` wrote (``<certs>/<site>/`` per site); every site then
+    opens its zenoh session with its certificate, trusts only the test's CA and enforces the
+    test's access rules, on ``tls/`` endpoints.  Unset: plain TCP on loopback.
+    """
+
+    certs: Optional[str] = None
+
+
+class TestDefinition(_Section):
+    """A whole hybrid test (the sections above); :func:`load_test` reads one from TOML."""
+
+    test: TestSection = Field(default_factory=TestSection)
+    structure: StructureSection = Field(default_factory=StructureSection)
+    record: RecordSection = Field(default_factory=RecordSection)
+    controller: ControllerSection = Field(default_factory=ControllerSection)
+    identification: IdentificationSection = Field(default_factory=IdentificationSection)
+    experimental: ExperimentalSection = Field(default_factory=ExperimentalSection)
+    link: LinkSection = Field(default_factory=LinkSection)
+    sites: SitesSection = Field(default_factory=SitesSection)
+    safety: SafetySection = Field(default_factory=SafetySection)
+    security: SecuritySection = Field(default_factory=SecuritySection)
+    semiactive: Optional[SemiActiveSection] = None
+    #: the folder relative paths in the file are resolved against (not written back)
+    base_dir: Optional[str] = Field(None, exclude=True)
+
+    @model_validator(mode="after")
+    def _mr_damper(self) -> "TestDefinition":
+        building = self.structure.kind == "mr-damper-building"
+        if building != (self.experimental.specimen is not None):
+            raise ValueError('structure.kind = "mr-damper-building" and experimental.specimen = {kind = "mr_damper"} '
+                             "go together (the building's first storey is the damper); give both or neither "
+                             "(see examples/mr_damper_sites.toml)")
+        if self.semiactive is not None and not building:
+            raise ValueError('semiactive: a semi-active law needs the MR damper test (structure.kind = "mr-damper-building")')
+        if self.identification.current_A is not None and not building:
+            raise ValueError("identification.current_A: the current of an MR damper specimen; remove it")
+        if building:   # the damper test's defaults, written out (dump_toml shows what runs)
+            if self.identification.current_A is None:
+                self.identification.current_A = 1.0
+            if self.semiactive is None:
+                self.semiactive = SemiActiveSection()
+            if self.experimental.driver is None:
+                self.experimental.driver = DriverSection()
+            if "energy_threshold" not in self.safety.model_fields_set:   # a damper's (rths.analysis.energy)
+                from rths.analysis.energy import DISSIPATIVE_THRESHOLD
+
+                self.safety.energy_threshold = DISSIPATIVE_THRESHOLD
+        return self
+
+    @property
+    def mr_damper(self) -> bool:
+        """The MR damper test: the building in the numerical site, the damper in the lab."""
+        return self.structure.kind == "mr-damper-building"
+
+    @model_validator(mode="after")
+    def _rates(self) -> "TestDefinition":
+        rate = self.experimental.actuator_rate_hz
+        if rate is not None:
+            ratio = rate / self.test.rate_hz
+            if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+                raise ValueError(f"experimental.actuator_rate_hz = {rate:g} must be a whole multiple of "
+                                 f"test.rate_hz = {self.test.rate_hz:g}")
+            if round(ratio) > 1 and self.test.mode == "lockstep":
+                raise ValueError("experimental.actuator_rate_hz: a multi-rate test runs in real time "
+                                 "(the lab's predictor-corrector fills the steps); set test.mode = \"realtime\"")
+        return self
+
+    @property
+    def dt(self) -> float:
+        """The numerical step (s)."""
+        return 1.0 / self.test.rate_hz
+
+    @property
+    def actuator_dt(self) -> float:
+        """The lab's loop period (s): the numerical step unless the test is multi-rate."""
+        rate = self.experimental.actuator_rate_hz or self.test.rate_hz
+        return 1.0 / rate
+
+    @property
+    def ratio(self) -> int:
+        """Actuator periods per numerical step (1 unless multi-rate)."""
+        return int(round(self.dt / self.actuator_dt))
+
+    @property
+    def realtime(self) -> bool:
+        return self.test.mode == "realtime"
+
+    def plant(self):
+        """The emulated transfer system's parameters: the benchmark's nominal plant, or the
+        perturbed one ``experimental.perturbed_seed`` draws (Silva et al. 2020)."""
+        from rths.emulator import BENCHMARK_PARAMS, perturbed_set
+
+        seed = self.experimental.perturbed_seed
+        return BENCHMARK_PARAMS if seed is None else perturbed_set(BENCHMARK_PARAMS, 1, seed)[0]
+
+    def path(self, value: str | None) -> Path | None:
+        """A path of the definition, relative to its file's folder."""
+        if value is None:
+            return None
+        p = Path(value).expanduser()
+        return p if p.is_absolute() or self.base_dir is None else Path(self.base_dir) / p
+
+    def with_absolute_paths(self) -> "TestDefinition":
+        """A copy whose file paths are absolute (what ``rths run`` writes into the run directory)."""
+        changes = {}
+        if self.structure.opensees:
+            changes["structure.opensees"] = str(self.path(self.structure.opensees).resolve())
+        if self.record.name.lower() not in {"elcentro", "el-centro", "elcentro1940"}:
+            changes["record.name"] = str(self.path(self.record.name).resolve())
+        if self.controller.model:
+            changes["controller.model"] = str(self.path(self.controller.model).resolve())
+        if self.security.certs:
+            changes["security.certs"] = str(self.path(self.security.certs).resolve())
+        if self.experimental.emulator_config:
+            changes["experimental.emulator_config"] = str(self.path(self.experimental.emulator_config).resolve())
+        return apply_overrides(self, **changes) if changes else self
+
+
+def _message(exc: ValidationError, source: str) -> str:
+    lines = []
+    for err in exc.errors()[:3]:
+        where = ".".join(str(p) for p in err["loc"]) or "file"
+        msg = err["msg"].removeprefix("Value error, ")
+        if err["type"] == "extra_forbidden":
+            msg = "unknown field; remove it or check its spelling (see examples/vrths_case1.toml)"
+        elif err["type"] == "literal_error":
+            msg = f"{msg} (got {err.get('input')!r})"
+        lines.append(f"{where}: {msg}")
+    more = len(exc.errors()) - 3
+    return f"{source}: " + "; ".join(lines) + (f" (and {more} more)" if more > 0 else "")
+
+
+def parse_test(data: dict, source: str = "test definition", base_dir: str | Path | None = None) -> TestDefinition:
+    """A :class:`TestDefinition` from a dict; :class:`UserError` names every wrong field."""
+    try:
+        defn = TestDefinition.model_validate(data)
+    except ValidationError as exc:
+        raise UserError(_message(exc, source)) from None
+    if base_dir is not None:
+        defn.base_dir = str(base_dir)
+    return defn
+
+
+def read_toml_file(path: str | Path, what: str) -> dict:
+    """The table of a TOML file (a test definition, a campaign); one line names the file and the
+    problem when it is missing, not text or not TOML."""
+    p = Path(path)
+    if not p.is_file():
+        raise UserError(f"{p}: no such {what} file")
+    try:
+        return tomllib.loads(p.read_text())
+    except UnicodeDecodeError:
+        raise UserError(f"{p}: not a text file; a {what} is TOML") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise UserError(f"{p}: not valid TOML: {exc}") from None
+
+
+def load_test(path: str | Path) -> TestDefinition:
+    """Read a test definition (TOML); one line names the file and the problem."""
+    p = Path(path)
+    return parse_test(read_toml_file(p, "test definition"), str(p), base_dir=p.resolve().parent)
+
+
+def default_test() -> TestDefinition:
+    """The default test: benchmark case 1, El Centro x0.4, model-based-fffb, ``udp:`` CAN, real time."""
+    return TestDefinition()
+
+
+def apply_overrides(defn: TestDefinition, **changes) -> TestDefinition:
+    """A copy with ``section.field`` overrides (``{"test.mode": "lockstep"}``), validated again."""
+    data = defn.model_dump(by_alias=True)
+    for dotted, value in changes.items():
+        if value is None:
+            continue
+        section, _, name = dotted.partition(".")
+        data.setdefault(section, {})[name] = value
+    return parse_test(data, "command line", base_dir=defn.base_dir)
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, float)):
+        return repr(v) if not isinstance(v, float) or math.isfinite(v) else ("inf" if v > 0 else "-inf")
+    if isinstance(v, str):
+        return json.dumps(v)
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{" + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items()) + "}"
+    raise TypeError(f"cannot write {type(v).__name__} to TOML")
+
+
+def dump_toml(defn: TestDefinition) -> str:
+    """The resolved definition as TOML (every field, defaults included; None fields left out)."""
+    data = defn.model_dump(by_alias=True, exclude_none=True)
+    out = []
+    for section, fields in data.items():
+        flat = {k: v for k, v in fields.items() if not (isinstance(v, dict) and v and all(isinstance(x, dict) for x in v.values()))}
+        nested = {k: v for k, v in fields.items() if k not in flat}
+        out.append(f"[{section}]")
+        out += [f"{k} = {_toml_value(v)}" for k, v in flat.items()]
+        out.append("")
+        for name, sub in nested.items():
+            out.append(f"[{section}.{name}]")
+            out += [f"{k} = {_toml_value(v)}" for k, v in sub.items()]
+            out.append("")
+    return "\n".join(out)
+
+
+def digest(defn: TestDefinition) -> str:
+    """SHA-256 of the resolved definition (what the sites compare before they accept)."""
+    return hashlib.sha256(json.dumps(defn.model_dump(by_alias=True), sort_keys=True).encode()).hexdigest()

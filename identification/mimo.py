@@ -1,0 +1,806 @@
+"""Identification of the multi-actuator (MIMO) transfer system: several actuators, one specimen.
+
+Actuators that push one specimen are coupled through it (control-structure interaction between
+actuators): a command to actuator ``j`` moves actuator ``i`` too.  The command-to-displacement
+transfer system is then a matrix ``x(s) = G(s) u(s)`` whose off-diagonal terms are that
+coupling.  Phillips & Spencer identify it from band-limited white-noise tests and design the
+multi-actuator controller from it (Phillips & Spencer, *Model-based servo-hydraulic control for
+real-time hybrid simulation*, NSEL report 028, 2011, ch. 5.5 and 7; Phillips & Spencer,
+"Model-based multiactuator control for real-time hybrid simulation", J. Eng. Mech. 139(2),
+2013).  The procedure here:
+
+1. excite one actuator at a time with band-limited white noise while the others hold a zero
+   command, each test from rest to rest (:func:`sequential_excitation`,
+   :func:`run_mimo_excitation`): test ``j`` holds column ``j`` of ``G``;
+2. take the full-record DFTs: a record that starts and ends at rest has no leakage, so every
+   frequency gives one sample ``Y_k / U_j,k`` of column ``j`` (:func:`etfe_columns`), with a
+   noise inversely proportional to ``|U_j,k|``; remove the sampling factor of ``u_k -> xm_k``
+   as the SISO identification does (:func:`rths.identification.siso.continuous_response`).
+   For inspection, :func:`h1_matrix` gives the smoothed estimate ``H = S_yu S_uu^-1`` with its
+   coherence (Bendat & Piersol, *Random Data*, 4th ed., 2010, ch. 7), which also serves tests
+   that excite every actuator at once with independent signals (:func:`uncorrelated_excitation`);
+3. fit a rational model with one set of poles common to all elements by vector fitting
+   (Gustavsen & Semlyen, "Rational approximation of frequency domain responses by vector
+   fitting", IEEE Trans. Power Delivery 14(3), 1999), with the relaxed pole identification of
+   Gustavsen ("Improving the pole relocating properties of vector fitting", IEEE Trans. Power
+   Delivery 21(3), 2006), each sample weighted by ``|U_j,k| / sigma_i`` (maximum likelihood
+   for white output noise) (:func:`vector_fit`);
+4. realise it in state space (a real block per pole) and reduce it to a minimal, balanced
+   realisation by square-root balanced truncation (Moore, "Principal component analysis in
+   linear systems", IEEE TAC 26(1), 1981; Laub, Heath, Paige & Ward, IEEE TAC 32(2), 1987):
+   the states the fit spent on noise have Hankel singular values far below those of the
+   modes and are dropped (:func:`balanced_truncation`).  python-control's ``minreal`` and
+   ``balred`` need slycot; this uses scipy's Lyapunov solver instead;
+5. save the :class:`MimoModel` as a JSON model file (format ``rths.identified-mimo-model/1``).
+
+The model describes the continuous transfer system; controllers discretise it at their rate.
+``MimoModel.element(i, j)`` views one element as a single-input single-output model that the
+SISO model-based controllers of :mod:`rths.controllers.model_based` accept (the decentralised
+design uses the diagonal).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from scipy import linalg, signal
+
+from rths.identification.siso import band_limited_white_noise
+
+__all__ = [
+    "MIMO_MODEL_FORMAT",
+    "MimoFrequencyResponse",
+    "MimoModel",
+    "ModelElement",
+    "MimoIdentificationResult",
+    "uncorrelated_excitation",
+    "run_mimo_excitation",
+    "sequential_excitation",
+    "h1_matrix",
+    "etfe_columns",
+    "continuous_response_matrix",
+    "vector_fit",
+    "pole_residue_realisation",
+    "balanced_truncation",
+    "identify_mimo",
+]
+
+#: identifier and version written into every MIMO model file
+MIMO_MODEL_FORMAT = "rths.identified-mimo-model/1"
+
+
+# ---------------------------------------------------------------------------------------------
+# excitation
+# ---------------------------------------------------------------------------------------------
+def uncorrelated_excitation(n_inputs: int, rms: float, band_hz: tuple[float, float],
+                            duration_s: float, dt: float, seed: int = 0) -> np.ndarray:
+    """Independent band-limited white noise on every actuator at once, shape ``(N, n_inputs)``.
+
+    Each column is :func:`~rths.identification.siso.band_limited_white_noise` from its
+    own stream (``numpy.random.SeedSequence(seed).spawn``), so the columns are statistically
+    independent and one test excites every column of the transfer matrix (estimate it with
+    :func:`h1_matrix`).
+    """
+    if not (isinstance(n_inputs, (int, np.integer)) and n_inputs >= 1):
+        raise ValueError(f"n_inputs must be a positive number of actuators, got {n_inputs!r}")
+    seeds = np.random.SeedSequence(seed).spawn(int(n_inputs))
+    return np.column_stack([band_limited_white_noise(rms, band_hz, duration_s, dt, s) for s in seeds])
+
+
+def sequential_excitation(n_inputs: int, rms: float, band_hz: tuple[float, float],
+                          duration_s: float, dt: float, seed: int = 0,
+                          rest_s: float = 1.0) -> list[np.ndarray]:
+    """One test per actuator: band-limited white noise on actuator ``j``, zero command on the others.
+
+    Returns ``n_inputs`` arrays of shape ``(N, n_inputs)``; each ends with ``rest_s`` of zero
+    command so that the response dies out inside the record (then its DFT has no leakage:
+    :func:`etfe_columns`).  The noise streams are those of :func:`uncorrelated_excitation`.
+    """
+    if not rest_s >= 0:
+        raise ValueError(f"rest_s must be >= 0 seconds, got {rest_s!r}")
+    noise = uncorrelated_excitation(n_inputs, rms, band_hz, duration_s, dt, seed)
+    rest = int(round(rest_s / dt))
+    out = []
+    for j in range(noise.shape[1]):
+        u = np.zeros((noise.shape[0] + rest, noise.shape[1]))
+        u[: noise.shape[0], j] = noise[:, j]
+        out.append(u)
+    return out
+
+
+def run_mimo_excitation(setup, u: np.ndarray, progress: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """Drive a several-actuator setup with ``u`` (N, n); return the measured ``xm, fm`` (N, n).
+
+    ``xm[k], fm[k]`` are measured at the end of the sample during which ``u[k]`` is held
+    (``xm, fm = setup.step(ctrl)``).  Raises ``ValueError`` if the setup becomes void.
+    """
+    u = np.asarray(u, dtype=float)
+    if u.ndim != 2:
+        raise ValueError(f"u must be (samples, actuators), got shape {u.shape}")
+    n_act = getattr(setup, "n_actuators", u.shape[1])
+    if u.shape[1] != n_act:
+        raise ValueError(f"u has {u.shape[1]} columns but the setup has {n_act} actuators")
+    setup.reset()
+    xm = np.empty_like(u)
+    fm = np.empty_like(u)
+    it = range(u.shape[0])
+    if progress:
+        from tqdm import tqdm
+
+        it = tqdm(it, desc="identification", unit="sample", unit_scale=True, mininterval=0.5)
+    step = setup.step
+    for k in it:
+        xm[k], fm[k] = step(u[k])
+        if getattr(setup, "void", False):
+            raise ValueError(f"the identification run became void at sample {k} "
+                             f"({getattr(setup, 'void_reason', 'a limit was reached')}); "
+                             "lower the amplitude or the upper band edge")
+    return xm, fm
+
+
+# ---------------------------------------------------------------------------------------------
+# frequency-response matrix
+# ---------------------------------------------------------------------------------------------
+@dataclass
+class MimoFrequencyResponse:
+    """A sampled transfer-matrix estimate.
+
+    Attributes
+    ----------
+    f_hz : ndarray, shape (nf,)
+    response : ndarray of complex, shape (nf, p, m)
+        ``response[k, i, j]``: output ``i`` over input ``j`` at ``f_hz[k]``.
+    coherence : ndarray, shape (nf, p, m), or None
+        Coherence of every element: the multiple coherence of output ``i`` with the inputs
+        excited together with input ``j``.
+    std : ndarray, shape (nf, p, m), or None
+        Standard deviation of every element of the estimate.
+    n_averages : int
+        Welch segments averaged.
+    """
+
+    f_hz: np.ndarray
+    response: np.ndarray
+    coherence: np.ndarray | None = None
+    std: np.ndarray | None = None
+    n_averages: int = 0
+
+    def band(self, band_hz: tuple[float, float]) -> "MimoFrequencyResponse":
+        """The part with ``band_hz[0] <= f <= band_hz[1]``."""
+        lo, hi = _check_band(band_hz, "band_hz")
+        sel = (self.f_hz >= lo) & (self.f_hz <= hi)
+        pick = (lambda a: None if a is None else a[sel])  # noqa: E731
+        return MimoFrequencyResponse(self.f_hz[sel], self.response[sel], pick(self.coherence),
+                                     pick(self.std), self.n_averages)
+
+
+def _check_band(band_hz, name: str) -> tuple[float, float]:
+    try:
+        lo, hi = (float(v) for v in band_hz)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be two frequencies (low, high) in Hz, got {band_hz!r}") from None
+    if not 0.0 <= lo < hi:
+        raise ValueError(f"{name} must satisfy 0 <= low < high, got {band_hz!r}")
+    return lo, hi
+
+
+def _spectra(z: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Frequencies and full-record DFT (rows: positive frequencies, columns: channels)."""
+    f = np.fft.rfftfreq(z.shape[0], dt)
+    return f[1:], np.fft.rfft(z, axis=0)[1:]
+
+
+def h1_matrix(u: np.ndarray, y: np.ndarray, fs: float, *, bins: int = 41,
+              band_hz: tuple[float, float] | None = None) -> MimoFrequencyResponse:
+    """H1 estimate of a transfer matrix, ``H = S_yu S_uu^-1`` (Bendat & Piersol 2010, ch. 7).
+
+    The spectral matrices are full-record periodograms averaged over ``bins`` adjacent
+    frequencies (Daniell smoothing; Bendat & Piersol 2010, §11.5.4), one estimate per block of
+    ``bins``.  A record that starts and ends at rest (as :func:`run_mimo_excitation` records
+    are) has no leakage: ``Y_k = H(f_k) U_k`` holds at every frequency, so the estimate is
+    biased only by the variation of ``H`` across a block.
+
+    Parameters
+    ----------
+    u : (N, m) array
+        Inputs (the commands); several inputs must be excited together with independent signals.
+    y : (N, p) array
+        Outputs (the measured displacements).
+    fs : float
+        Sampling rate (Hz).
+    bins : int
+        Frequencies per block (odd, at least the number of inputs).
+    band_hz : (float, float), optional
+        Keep only this band.
+
+    Returns
+    -------
+    MimoFrequencyResponse
+        With the multiple coherence ``1 - S_nn,ii / S_yy,ii`` of every output (``S_nn`` the
+        spectrum of what the inputs do not explain) and the standard deviation
+        ``sqrt(S_nn,ii [S_uu^-1]_jj / bins)`` of every element.
+    """
+    u = np.asarray(u, dtype=float)
+    y = np.asarray(y, dtype=float)
+    if u.ndim == 1:
+        u = u[:, None]
+    if y.ndim == 1:
+        y = y[:, None]
+    if u.shape[0] != y.shape[0]:
+        raise ValueError(f"u and y must have equal length, got {u.shape[0]} and {y.shape[0]}")
+    m = u.shape[1]
+    bins = int(bins)
+    if bins < m or bins > u.shape[0] // 2:
+        raise ValueError(f"bins must be between the number of inputs ({m}) and half the record, got {bins}")
+    f, uf = _spectra(u, 1.0 / fs)
+    _, yf = _spectra(y, 1.0 / fs)
+    nb = f.size // bins
+    f = f[: nb * bins].reshape(nb, bins).mean(axis=1)
+    uf = uf[: nb * bins].reshape(nb, bins, m)
+    yf = yf[: nb * bins].reshape(nb, bins, -1)
+    suu = np.einsum("kbj,kbl->kjl", uf.conj(), uf)
+    suy = np.einsum("kbj,kbi->kji", uf.conj(), yf)
+    syy = np.einsum("kbi,kbi->ki", yf.conj(), yf).real
+    ok = np.linalg.cond(suu) < 1e8  # blocks the excitation reaches
+    f, suu, suy, syy = f[ok], suu[ok], suy[ok], syy[ok]
+    h = np.swapaxes(np.linalg.solve(suu, suy), 1, 2)   # S_uy = S_uu H^T
+    # E|(H U)_i|^2 = sum_jl conj(H_ij) S_uu[j, l] H_il with S_uu[j, l] = sum conj(U_j) U_l
+    explained = np.einsum("kij,kjl,kil->ki", h.conj(), suu, h).real
+    snn = np.clip(syy - explained, 0.0, None)
+    coherence = np.clip(1.0 - snn / np.where(syy > 0, syy, np.inf), 0.0, 1.0)
+    inv_diag = np.abs(np.real(np.diagonal(np.linalg.inv(suu), axis1=1, axis2=2)))
+    std = np.sqrt(snn[:, :, None] * inv_diag[:, None, :] / max(bins - m, 1))
+    coherence = np.broadcast_to(coherence[:, :, None], h.shape).copy()
+    fr = MimoFrequencyResponse(f, h, coherence, std, bins)
+    return fr.band(band_hz) if band_hz is not None else fr
+
+
+def etfe_columns(runs: list[tuple[np.ndarray, np.ndarray]], dt: float
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per-frequency ratios ``Y_k / U_j,k`` of one-actuator-at-a-time runs (empirical transfer
+    function estimate, Ljung, *System Identification*, 2nd ed., 1999, §6.3).
+
+    ``runs[j] = (u, y)`` excites input ``j`` alone (the other commands zero) from rest to
+    rest; then the full-record DFTs satisfy ``Y_k = G(f_k)[:, j] U_j,k`` exactly up to the
+    output noise, so every frequency gives one noisy sample of column ``j``.
+
+    Returns
+    -------
+    f_hz : (nf,) array
+    response : (nf, p, m) complex
+        Column ``j`` from run ``j``.
+    input_magnitude : (nf, m) array
+        ``|U_j,k|``: the noise of ``Y/U`` at frequency ``k`` is inversely proportional to it.
+    """
+    cols, mags = [], []
+    f = None
+    for j, (u, y) in enumerate(runs):
+        fj, uf = _spectra(np.asarray(u, dtype=float), dt)
+        _, yf = _spectra(np.asarray(y, dtype=float), dt)
+        if f is not None and fj.size != f.size:
+            raise ValueError("every run must have the same length (one frequency grid)")
+        f = fj
+        uj = uf[:, j]
+        mag = np.abs(uj)
+        safe = np.where(mag > 0, uj, 1.0)
+        cols.append(yf / safe[:, None])
+        mags.append(mag)
+    return f, np.stack(cols, axis=2), np.stack(mags, axis=1)
+
+
+def continuous_response_matrix(fr: MimoFrequencyResponse, dt: float) -> MimoFrequencyResponse:
+    """Remove the sampling factor ``exp(+j w dt/2) sinc(w dt/2)`` of ``u_k -> xm_k`` from every element.
+
+    The same correction as :func:`rths.identification.siso.continuous_response` (the
+    hold is the same on every input channel).
+    """
+    corr = np.exp(-1j * np.pi * fr.f_hz * dt) / np.sinc(fr.f_hz * dt)
+    std = None if fr.std is None else fr.std * np.abs(corr)[:, None, None]
+    return MimoFrequencyResponse(fr.f_hz, fr.response * corr[:, None, None], fr.coherence, std,
+                                 fr.n_averages)
+
+
+# ---------------------------------------------------------------------------------------------
+# vector fitting
+# ---------------------------------------------------------------------------------------------
+def _split_poles(lam: np.ndarray, rtol: float = 1e-9) -> np.ndarray:
+    """Real poles and the upper member of each complex pair, stable (real part flipped if > 0)."""
+    lam = np.where(lam.real > 0, -lam.real + 1j * lam.imag, lam)
+    real = lam[np.abs(lam.imag) <= rtol * np.maximum(np.abs(lam), 1.0)].real
+    upper = lam[lam.imag > rtol * np.maximum(np.abs(lam), 1.0)]
+    return np.concatenate([np.sort(real).astype(complex), upper[np.argsort(upper.imag)]])
+
+
+def _basis(s: np.ndarray, poles: np.ndarray) -> np.ndarray:
+    """Real-coefficient partial-fraction basis: 1/(s-a) for a real pole, two columns per pair."""
+    cols = []
+    for a in poles:
+        if a.imag == 0.0:
+            cols.append(1.0 / (s - a.real))
+        else:
+            p, q = 1.0 / (s - a), 1.0 / (s - np.conj(a))
+            cols += [p + q, 1j * p - 1j * q]
+    return np.column_stack(cols)
+
+
+def _pole_matrix(poles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(A, b)`` with ``c^T (sI - A)^-1 b`` equal to the basis of :func:`_basis` times ``c``."""
+    n = sum(1 if a.imag == 0.0 else 2 for a in poles)
+    A = np.zeros((n, n))
+    b = np.zeros(n)
+    i = 0
+    for a in poles:
+        if a.imag == 0.0:
+            A[i, i], b[i] = a.real, 1.0
+            i += 1
+        else:
+            A[i:i + 2, i:i + 2] = [[a.real, a.imag], [-a.imag, a.real]]
+            b[i] = 2.0
+            i += 2
+    return A, b
+
+
+def _relocate(s: np.ndarray, h: np.ndarray, w: np.ndarray, poles: np.ndarray) -> np.ndarray:
+    """One relaxed pole identification step (Gustavsen 2006): the zeros of sigma become the poles."""
+    phi = _basis(s, poles)
+    k, n = phi.shape
+    blocks = []
+    for e in range(h.shape[1]):
+        we = w[:, e][:, None]
+        a = np.hstack([we * phi, -(we * h[:, e:e + 1]) * np.hstack([phi, np.ones((k, 1))])])
+        r = np.linalg.qr(np.vstack([a.real, a.imag]), mode="r")
+        blocks.append(r[n:2 * n + 1, n:2 * n + 1])  # the sigma unknowns after eliminating the residues
+    # relaxation: Re sum_k sigma(s_k) = k, weighted like the data (Gustavsen 2006, eq. 8)
+    scale = np.linalg.norm(w * h) / k
+    norm_row = scale * np.concatenate([np.sum(phi.real, axis=0), [k]])
+    mat = np.vstack(blocks + [norm_row[None, :]])
+    rhs = np.zeros(mat.shape[0])
+    rhs[-1] = scale * k
+    cs = np.linalg.norm(mat, axis=0)
+    cs[cs == 0] = 1.0
+    x, *_ = np.linalg.lstsq(mat / cs, rhs, rcond=None)
+    x /= cs
+    c, d = x[:n], x[n]
+    if abs(d) < 1e-8:  # the relaxed solution degenerates: fix sigma's constant to 1 (non-relaxed)
+        m2 = np.vstack([blk[:, :n] for blk in blocks])
+        r2 = -np.concatenate([blk[:, n] for blk in blocks])
+        c, *_ = np.linalg.lstsq(m2, r2, rcond=None)
+        d = 1.0
+    A, b = _pole_matrix(poles)
+    return _split_poles(np.linalg.eigvals(A - np.outer(b, c) / d))
+
+
+def _residues(s: np.ndarray, h: np.ndarray, w: np.ndarray, poles: np.ndarray) -> np.ndarray:
+    """Weighted least-squares residues of every element (real coefficients of :func:`_basis`)."""
+    phi = _basis(s, poles)
+    coef = np.empty((phi.shape[1], h.shape[1]))
+    for e in range(h.shape[1]):
+        a = w[:, e][:, None] * phi
+        rhs = w[:, e] * h[:, e]
+        coef[:, e], *_ = np.linalg.lstsq(np.vstack([a.real, a.imag]),
+                                         np.concatenate([rhs.real, rhs.imag]), rcond=None)
+    return coef
+
+
+def vector_fit(f_hz: np.ndarray, response: np.ndarray, weight: np.ndarray | None = None, *,
+               n_poles: int = 18, iterations: int = 20) -> tuple[np.ndarray, np.ndarray]:
+    """Fit ``G(s) = sum_n R_n / (s - a_n)`` (strictly proper, common poles) to a transfer matrix.
+
+    Vector fitting (Gustavsen & Semlyen 1999) with relaxed pole identification (Gustavsen
+    2006): starting from complex pairs spread linearly over the band with 1 % damping, each
+    iteration solves one linear least-squares problem for a scaling function ``sigma(s)``
+    whose zeros become the new poles (unstable ones are reflected into the left half plane).
+
+    Parameters
+    ----------
+    f_hz : (nf,) array
+        Frequencies (Hz), positive.
+    response : (nf, p, m) complex array
+        The transfer matrix at ``f_hz``.
+    weight : (nf, p, m) array, optional
+        Weight of every element at every frequency (default 1): the inverse of its standard
+        deviation makes the fit a maximum-likelihood estimate under Gaussian noise.
+    n_poles : int
+        Number of poles (a complex pair counts two), at least 2.
+    iterations : int
+        Pole relocation iterations.
+
+    Returns
+    -------
+    poles : (n_rep,) complex
+        Real poles, then the upper member of every complex pair (rad/s).
+    residues : (n_rep, p, m) complex
+        The residue matrix of every listed pole (its conjugate belongs to the conjugate pole).
+    """
+    f = np.asarray(f_hz, dtype=float)
+    h3 = np.asarray(response, dtype=complex)
+    if h3.ndim != 3 or h3.shape[0] != f.size:
+        raise ValueError(f"response must be (frequencies, outputs, inputs), got {h3.shape} for {f.size} frequencies")
+    if not (isinstance(n_poles, (int, np.integer)) and 2 <= n_poles):
+        raise ValueError(f"n_poles must be an integer >= 2, got {n_poles!r}")
+    if f.size * h3.shape[1] * h3.shape[2] < 2 * n_poles + 1:
+        raise ValueError("fewer data than unknowns: widen the fit band or use fewer poles")
+    nf, p, m = h3.shape
+    w3 = np.ones(h3.shape) if weight is None else np.broadcast_to(np.asarray(weight, dtype=float), h3.shape)
+    w0 = 2 * np.pi * f.max()  # normalise s for conditioning
+    s = 2j * np.pi * f / w0
+    h = h3.reshape(nf, p * m)
+    w = w3.reshape(nf, p * m)
+    npairs, nreal = n_poles // 2, n_poles % 2
+    beta = np.linspace(2 * np.pi * f.min(), 2 * np.pi * f.max(), npairs) / w0
+    poles = np.concatenate([-0.5 * beta[:nreal].astype(complex) - 1e-3,
+                            -0.01 * beta + 1j * beta])
+    poles = _split_poles(poles)
+    for _ in range(int(iterations)):
+        poles = _relocate(s, h, w, poles)
+    coef = _residues(s, h, w, poles)
+    res = []
+    i = 0
+    for a in poles:
+        if a.imag == 0.0:
+            res.append(coef[i].astype(complex))
+            i += 1
+        else:
+            res.append(coef[i] + 1j * coef[i + 1])
+            i += 2
+    # undo the normalisation: R / (s/w0 - a) = (w0 R) / (s - w0 a)
+    return poles * w0, np.array(res).reshape(-1, p, m) * w0
+
+
+def pole_residue_realisation(poles: np.ndarray, residues: np.ndarray):
+    """Real state-space ``(A, B, C, D)`` of ``sum R_n/(s - a_n)`` (plus conjugates), one block per pole.
+
+    A real pole gets ``m`` states (``A = a I``, ``B = I``, ``C = R``); a complex pair ``2 m``
+    (``A = [[sigma I, -omega I], [omega I, sigma I]]``, ``B = [I; 0]``,
+    ``C = [2 Re R, -2 Im R]``).  Not minimal: see :func:`balanced_truncation`.
+    """
+    _, p, m = residues.shape
+    blocks_a, blocks_b, blocks_c = [], [], []
+    eye = np.eye(m)
+    for a, r in zip(poles, residues):
+        if a.imag == 0.0:
+            blocks_a.append(a.real * eye)
+            blocks_b.append(eye)
+            blocks_c.append(r.real)
+        else:
+            sg, om = a.real, a.imag
+            blocks_a.append(np.block([[sg * eye, -om * eye], [om * eye, sg * eye]]))
+            blocks_b.append(np.vstack([eye, np.zeros((m, m))]))
+            blocks_c.append(np.hstack([2 * r.real, -2 * r.imag]))
+    A = linalg.block_diag(*blocks_a)
+    return A, np.vstack(blocks_b), np.hstack(blocks_c), np.zeros((p, m))
+
+
+def _psd_factor(g: np.ndarray) -> np.ndarray:
+    """A factor ``L`` with ``L L^T = g`` for a symmetric positive semi-definite ``g``."""
+    lam, v = np.linalg.eigh(0.5 * (g + g.T))
+    return v * np.sqrt(np.clip(lam, 0.0, None))
+
+
+def balanced_truncation(A, B, C, D=None, *, rtol: float = 5e-3, order: int | None = None):
+    """Square-root balanced truncation of a stable continuous system (Moore 1981; Laub et al. 1987).
+
+    Gramians from ``A W + W A^T + B B^T = 0`` and ``A^T V + V A + C^T C = 0``
+    (``scipy.linalg.solve_continuous_lyapunov``); the Hankel singular values ``h_i`` are the
+    singular values of ``Lo^T Lc`` (``Lc Lc^T = W``, ``Lo Lo^T = V``).  Without ``order`` the
+    states kept are those with ``h_i > rtol h_1``: the states a fit spends on measurement noise
+    have Hankel singular values at the noise level, well below those of the system's modes.
+    The peak error of the reduced model is at most ``2 sum`` of the discarded ``h_i`` (Glover
+    1984).
+
+    Returns
+    -------
+    A, B, C, D : ndarray
+        The reduced, balanced system.
+    hsv : ndarray
+        All Hankel singular values, descending.
+    """
+    A, B, C = (np.atleast_2d(np.asarray(x, dtype=float)) for x in (A, B, C))
+    D = np.zeros((C.shape[0], B.shape[1])) if D is None else np.atleast_2d(np.asarray(D, dtype=float))
+    if np.max(np.linalg.eigvals(A).real) >= 0:
+        raise ValueError("balanced_truncation needs a stable system (every pole in the left half plane)")
+    wc = linalg.solve_continuous_lyapunov(A, -B @ B.T)
+    wo = linalg.solve_continuous_lyapunov(A.T, -C.T @ C)
+    lc, lo = _psd_factor(wc), _psd_factor(wo)
+    u, hsv, vt = np.linalg.svd(lo.T @ lc)
+    if order is None:
+        order = max(1, int(np.count_nonzero(hsv > rtol * hsv[0])))
+    order = int(order)
+    if not 1 <= order <= hsv.size or hsv[order - 1] <= 0:
+        raise ValueError(f"order must be between 1 and the number of non-zero Hankel singular values, got {order}")
+    s_inv = 1.0 / np.sqrt(hsv[:order])
+    t = lc @ vt[:order].T * s_inv
+    ti = (s_inv[:, None] * u[:, :order].T) @ lo.T
+    return ti @ A @ t, ti @ B, C @ t, D, hsv
+
+
+def _ss_response(A, B, C, D, s: np.ndarray) -> np.ndarray:
+    """``C (sI - A)^-1 B + D`` at every ``s``, shape (ns, p, m), by an eigen-decomposition of A."""
+    lam, v = np.linalg.eig(A)
+    cv = C @ v
+    vib = np.linalg.solve(v, B)
+    return np.einsum("pn,kn,nm->kpm", cv, 1.0 / (s[:, None] - lam[None, :]), vib) + D[None]
+
+
+# ---------------------------------------------------------------------------------------------
+# the model
+# ---------------------------------------------------------------------------------------------
+@dataclass
+class MimoModel:
+    """An identified transfer matrix ``x(s) = G(s) u(s)``, ``G = C (sI - A)^-1 B`` (continuous).
+
+    Attributes
+    ----------
+    A, B, C : list of lists
+        Balanced minimal state-space realisation (rad/s; commands and displacements in m).
+    band_hz : (float, float)
+        Band where the model is trusted (the fit band).
+    noise_rms : dict
+        ``{"x": [one RMS per output]}``: displacement-noise RMS estimated from the test (m).
+    dt : float
+        Sample period of the identification test.
+    meta : dict
+        Provenance: excitation, poles, Hankel singular values, fit errors ...
+    """
+
+    A: list
+    B: list
+    C: list
+    band_hz: tuple = (0.5, 80.0)
+    noise_rms: dict = field(default_factory=dict)
+    dt: float = 1.0 / 4096
+    meta: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        a, b, c = (np.atleast_2d(np.asarray(x, dtype=float)) for x in (self.A, self.B, self.C))
+        n = a.shape[0]
+        if a.shape != (n, n) or b.shape[0] != n or c.shape[1] != n:
+            raise ValueError(f"A, B, C shapes do not fit: A {a.shape}, B {b.shape}, C {c.shape}; "
+                             "A must be n x n, B n x m, C p x n")
+        if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b)) and np.all(np.isfinite(c))):
+            raise ValueError("A, B and C must be finite")
+        self.A, self.B, self.C = a.tolist(), b.tolist(), c.tolist()
+        self._a, self._b, self._c = a, b, c
+        self.band_hz = tuple(float(v) for v in self.band_hz)
+
+    @property
+    def n_outputs(self) -> int:
+        return self._c.shape[0]
+
+    @property
+    def n_inputs(self) -> int:
+        return self._b.shape[1]
+
+    @property
+    def n_states(self) -> int:
+        return self._a.shape[0]
+
+    def state_space(self, with_force: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(A, B, C, D)`` as arrays (``D = 0``: the transfer system is strictly proper).
+
+        ``with_force`` is there for :func:`rths.controllers.model_based.discrete_model`; a MIMO
+        model has no force output.
+        """
+        if with_force:
+            raise ValueError("a MIMO model has no force output")
+        return self._a.copy(), self._b.copy(), self._c.copy(), np.zeros((self.n_outputs, self.n_inputs))
+
+    def transfer_matrix(self):
+        """The model as a ``control.StateSpace``."""
+        import control
+
+        return control.ss(*self.state_space())
+
+    def frequency_response(self, f_hz) -> np.ndarray:
+        """``G(j 2 pi f)`` at every ``f_hz``, shape (nf, p, m)."""
+        s = 2j * np.pi * np.atleast_1d(np.asarray(f_hz, dtype=float))
+        return _ss_response(*self.state_space(), s)
+
+    def dc_gain(self) -> np.ndarray:
+        """``G(0) = -C A^-1 B``."""
+        return -self._c @ np.linalg.solve(self._a, self._b)
+
+    def element(self, i: int, j: int, *, rtol: float = 1e-4) -> "ModelElement":
+        """Output ``i`` over input ``j`` as a SISO model.
+
+        The realisation ``(A, B[:, j], C[i])`` reduced by :func:`balanced_truncation` (states
+        with Hankel singular values below ``rtol`` times the largest are dropped: what input
+        ``j`` hardly excites or output ``i`` hardly sees).
+        """
+        for name, v, n in (("i", i, self.n_outputs), ("j", j, self.n_inputs)):
+            if not 0 <= int(v) < n:
+                raise ValueError(f"{name} must be in 0..{n - 1}, got {v!r}")
+        a, b, c, d, _ = balanced_truncation(self._a, self._b[:, [j]], self._c[[i]], rtol=rtol)
+        sx = (self.noise_rms or {}).get("x")
+        noise = {"x": float(sx[i])} if sx is not None else {}
+        return ModelElement(a, b, c, band_hz=self.band_hz, noise_rms=noise, dt=self.dt,
+                            meta={"element": [int(i), int(j)], "of": MIMO_MODEL_FORMAT})
+
+    # -- files -------------------------------------------------------------------------------
+    def to_dict(self) -> dict:
+        return {"format": MIMO_MODEL_FORMAT, "A": self.A, "B": self.B, "C": self.C,
+                "band_hz": list(self.band_hz), "noise_rms": self.noise_rms, "dt": self.dt,
+                "meta": self.meta}
+
+    def save(self, path) -> Path:
+        """Write the model as JSON (format ``rths.identified-mimo-model/1``)."""
+        path = Path(path)
+        path.write_text(json.dumps(self.to_dict(), indent=1) + "\n")
+        return path
+
+    @classmethod
+    def load(cls, path) -> "MimoModel":
+        """Read a model file written by :meth:`save`."""
+        path = Path(path)
+        try:
+            data = json.loads(path.read_text())
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"model file {path} is not JSON ({exc}); give a file written by "
+                             "MimoModel.save") from None
+        if not isinstance(data, dict) or data.get("format") != MIMO_MODEL_FORMAT:
+            raise ValueError(f"model file {path} is not an rths MIMO model (format "
+                             f"{MIMO_MODEL_FORMAT!r} expected; single-actuator models are "
+                             "'rths.identified-model/1')")
+        known = {"A", "B", "C", "band_hz", "noise_rms", "dt", "meta"}
+        return cls(**{k: v for k, v in data.items() if k in known})
+
+
+class ModelElement:
+    """One element of a :class:`MimoModel` as a single-input single-output model.
+
+    It offers what the SISO model-based designs of :mod:`rths.controllers.model_based` read
+    from an :class:`~rths.identification.siso.IdentifiedModel` (``state_space``,
+    ``frequency_response``, ``dc_gain``, ``delay_s``, ``band_hz``, ``noise_rms``), in state
+    space: a polynomial form of an element with three nearly coincident servo-valve pole pairs
+    would lose them to rounding.
+    """
+
+    delay_s = 0.0
+    specimen: dict = {}
+
+    def __init__(self, A, B, C, *, band_hz, noise_rms, dt, meta) -> None:
+        self._a, self._b, self._c = (np.atleast_2d(np.asarray(x, dtype=float)) for x in (A, B, C))
+        self.band_hz = tuple(band_hz)
+        self.noise_rms = dict(noise_rms)
+        self.dt = dt
+        self.meta = dict(meta)
+
+    def state_space(self, with_force: bool = False):
+        if with_force:
+            raise ValueError("a MIMO model element has no specimen impedance (no force output); "
+                             "use model-based-fffb, not multi-metric")
+        return self._a.copy(), self._b.copy(), self._c.copy(), np.zeros((1, 1))
+
+    def frequency_response(self, f_hz) -> np.ndarray:
+        s = 2j * np.pi * np.atleast_1d(np.asarray(f_hz, dtype=float))
+        return _ss_response(self._a, self._b, self._c, np.zeros((1, 1)), s)[:, 0, 0]
+
+    def dc_gain(self) -> float:
+        return float((-self._c @ np.linalg.solve(self._a, self._b))[0, 0])
+
+
+# ---------------------------------------------------------------------------------------------
+# the whole procedure
+# ---------------------------------------------------------------------------------------------
+@dataclass
+class MimoIdentificationResult:
+    """What an identification produced: the model, the estimate and the records."""
+
+    model: MimoModel
+    estimate: MimoFrequencyResponse  # continuous-time corrected, smoothed H1 estimate of x/u
+    u: np.ndarray  # the tests one after the other (N_total, n)
+    xm: np.ndarray
+    fm: np.ndarray
+    dt: float
+
+
+def _noise_rms(y: np.ndarray, band_hz, dt: float) -> list[float]:
+    """Displacement-noise RMS per output, assuming white sensor noise (as the SISO identification).
+
+    The median Welch density of the output above 1.5 times the excitation band (where the
+    output is noise only), times ``fs / 2``; NaN where the band leaves no such frequencies.
+    """
+    fs = 1.0 / dt
+    nper = int(min(round(fs), y.shape[0] // 8))
+    f, pyy = signal.welch(np.asarray(y, dtype=float).T, fs=fs, nperseg=nper, noverlap=nper // 2)
+    above = f > 1.5 * band_hz[1]
+    if np.count_nonzero(above) <= 8:
+        return [float("nan")] * y.shape[1]
+    return [float(np.sqrt(np.median(row[above]) * fs / 2.0)) for row in np.atleast_2d(pyy)]
+
+
+def identify_mimo(setup, *, dt: float, amplitude: float = 0.4e-3, band_hz=(0.1, 100.0),
+                  duration_s: float = 20.0, n_poles: int = 16, fit_band_hz=None,
+                  seed: int = 0, rest_s: float = 1.0, hsv_rtol: float = 5e-3,
+                  iterations: int = 20, smoothing_bins: int = 11,
+                  progress: bool = False) -> MimoIdentificationResult:
+    """Identify the transfer matrix of the actuators behind ``setup`` (module notes).
+
+    One test per actuator (:func:`sequential_excitation`): actuator ``j`` gets band-limited
+    white noise while the others hold a zero command, from rest to rest.  Every frequency of
+    every test gives one sample ``Y/U_j`` of column ``j`` (:func:`etfe_columns`), with noise
+    inversely proportional to ``|U_j|``; the vector fit weights each sample by
+    ``|U_j| / sigma_i`` (``sigma_i`` the white sensor noise of output ``i``), which makes it a
+    maximum-likelihood fit for output noise (Pintelon & Schoukens, *System Identification: A
+    Frequency Domain Approach*, 2nd ed., 2012, ch. 9).  The smoothed H1 estimate with its
+    coherence (:func:`h1_matrix`) is returned for inspection and plots.
+
+    Parameters
+    ----------
+    setup
+        Experimental setup with several actuators: ``reset()``, ``xm, fm = step(ctrl)``
+        (1-D arrays), ``n_actuators``.
+    dt : float
+        Sample period of the setup.
+    amplitude : float
+        RMS of the excited actuator's command (m; default 0.4 mm, as the SISO identification).
+    band_hz : (float, float)
+        Excitation band.
+    duration_s : float
+        Excitation per actuator (s), before ``rest_s`` of rest.
+    n_poles : int
+        Poles of the vector fit (default 16; the benchmark actuators on a three-storey frame
+        have 15: the balanced truncation finds the order).
+    fit_band_hz : (float, float), optional
+        Band of the fit, declared trusted (default: from 0.5 Hz, or the excitation's lower
+        edge, to 80 % of its upper edge: 0.5-80 Hz for the default excitation).
+    seed : int
+        Seed of the excitation.
+    rest_s : float
+        Zero command after each excitation (s), for the response to die out.
+    hsv_rtol : float
+        Balanced truncation keeps the states with Hankel singular values above ``hsv_rtol``
+        times the largest.
+    iterations : int
+        Vector-fitting iterations.
+    smoothing_bins : int
+        Frequencies per block of the returned H1 estimate.
+    progress : bool
+        Show a tqdm bar while the setup runs.
+    """
+    n_act = int(getattr(setup, "n_actuators"))
+    if n_act < 2:
+        raise ValueError("identify_mimo needs a setup with several actuators; for one use "
+                         "rths.identification.siso.identify")
+    if fit_band_hz is None:
+        fit_band_hz = (max(0.5, float(band_hz[0])), 0.8 * float(band_hz[1]))
+    lo, hi = _check_band(fit_band_hz, "fit_band_hz")
+    tests = sequential_excitation(n_act, amplitude, band_hz, duration_s, dt, seed, rest_s)
+    runs = [(u, run_mimo_excitation(setup, u, progress=progress)) for u in tests]
+    xm = np.vstack([y for _, (y, _) in runs])
+    fm = np.vstack([fz for _, (_, fz) in runs])
+    u_all = np.vstack(tests)
+    sigma = np.array(_noise_rms(runs[0][1][0], band_hz, dt))
+    sigma = np.where(np.isfinite(sigma) & (sigma > 0), sigma, 1.6e-5)  # benchmark value if unknown
+    f, h, mag = etfe_columns([(u, y) for u, (y, _) in runs], dt)
+    corr = np.exp(-1j * np.pi * f * dt) / np.sinc(f * dt)  # continuous_response, per frequency
+    sel = (f >= lo) & (f <= hi)
+    f, h, mag = f[sel], h[sel] * corr[sel, None, None], mag[sel]
+    weight = mag[:, None, :] / sigma[None, :, None]
+    poles, residues = vector_fit(f, h, weight, n_poles=n_poles, iterations=iterations)
+    a_full, b_full, c_full, _ = pole_residue_realisation(poles, residues)
+    a, b, c, _, hsv = balanced_truncation(a_full, b_full, c_full, rtol=hsv_rtol)
+    cols = [h1_matrix(u[:, [j]], y, 1.0 / dt, bins=smoothing_bins) for j, (u, (y, _)) in enumerate(runs)]
+    est = continuous_response_matrix(MimoFrequencyResponse(
+        cols[0].f_hz, np.concatenate([col.response for col in cols], axis=2),
+        np.concatenate([col.coherence for col in cols], axis=2),
+        np.concatenate([col.std for col in cols], axis=2), smoothing_bins), dt)
+    part = est.band((lo, hi))
+    g = _ss_response(a, b, c, np.zeros((c.shape[0], b.shape[1])), 2j * np.pi * part.f_hz)
+    rel = np.abs(g - part.response) / np.max(np.abs(part.response), axis=(1, 2))[:, None, None]
+    kept = hsv[: a.shape[0]]
+    model = MimoModel(
+        A=a, B=b, C=c, band_hz=(lo, hi), noise_rms={"x": sigma.tolist()}, dt=dt,
+        meta={"signal": "blwn, one actuator at a time", "amplitude": amplitude,
+              "band_hz": list(band_hz), "duration_s": duration_s, "rest_s": rest_s, "seed": seed,
+              "n_poles": n_poles, "iterations": iterations, "hsv_rtol": hsv_rtol,
+              "poles": [[float(p.real), float(p.imag)] for p in poles],
+              "hankel_singular_values": hsv.tolist(),
+              "truncation_error_bound": float(2.0 * np.sum(hsv[kept.size:])),
+              "fit_max_error_relative": float(np.max(rel)),
+              "fit_rms_error_relative": float(np.sqrt(np.mean(rel**2)))},
+    )
+    return MimoIdentificationResult(model, est, u_all, xm, fm, dt)

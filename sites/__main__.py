@@ -1,5 +1,0 @@
-import sys
-
-from rths.sites.cli import main
-
-sys.exit(main())

@@ -1,0 +1,258 @@
+"""The coordinator: the life of a test across its sites (propose -> validate -> execute).
+
+As in NEES's NTCP (Pearlman et al. 2004) and UI-SimCor (Kwon, Elnashai & Spencer 2008), nothing
+moves before every site has agreed to the same test: the coordinator *proposes* the test
+definition (with its digest), each site checks it against its own limits (the experimental site
+identifies its plant and designs its controller meanwhile) and answers *accepted* or *refused*
+with reasons; only when both accepted does it send *start*.  Readiness is seen through the sites'
+liveliness tokens, and a site that disappears ends the test.  Every state change is kept with
+its time, and the run ends in one final state: ``completed``, ``aborted`` or ``void``.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import zenoh
+
+from rths.bus.messages import COMMAND, STATUS, Control, Decoder, encode_control
+from rths.bus.zenoh import Inbox, LivelinessWatch, key
+from rths.config.definition import TestDefinition, digest, dump_toml
+
+__all__ = ["Coordinator", "RunOutcome"]
+
+log = logging.getLogger(__name__)
+
+SITES = ("numerical", "experimental")
+
+
+@dataclass
+class RunOutcome:
+    """What the coordinator saw of a test."""
+
+    state: str = "aborted"
+    reason: str | None = None
+    criteria: dict = field(default_factory=dict)
+    loop: dict = field(default_factory=dict)
+    reports: dict = field(default_factory=dict)      # each site's final status
+    accepted: dict = field(default_factory=dict)     # each site's answer to the proposal
+    link: dict = field(default_factory=dict)         # the pre-test check of a real-time test
+    events: list = field(default_factory=list)       # (seconds since start, site, state, detail)
+
+
+class Coordinator:
+    """Drive one test: propose, collect the answers, start, follow, collect the reports.
+
+    Parameters
+    ----------
+    defn : TestDefinition
+    session : zenoh.Session
+        Connected to both sites.
+    on_event : callable, optional
+        ``on_event(site, state, body)`` for every status a site sends (progress display).
+    """
+
+    def __init__(self, defn: TestDefinition, session: zenoh.Session, *,
+                 on_event: Callable[[str, str, dict], None] | None = None) -> None:
+        self.defn = defn
+        self.session = session
+        tid = defn.test.name
+        self._cmd = session.declare_publisher(key(tid, "coordinator", "command"))
+        self._token = session.liveliness().declare_token(key(tid, "coordinator", "alive"))
+        self._status = {site: Inbox(session, key(tid, site, "status")) for site in SITES}
+        self.watch = LivelinessWatch(session, tid)
+        self._decode = Decoder("sites")
+        self._on_event = on_event
+        self._t0 = time.monotonic()
+        self.outcome = RunOutcome()
+        self._seq = 0
+        self._departed: set[str] = set()
+
+    def close(self) -> None:
+        for inbox in self._status.values():
+            inbox.close()
+        self.watch.close()
+        for decl in (self._cmd, self._token):
+            try:
+                decl.undeclare()
+            except zenoh.ZError:
+                pass
+
+    # ------------------------------------------------------------------ messages
+    def command(self, name: str, **body) -> None:
+        """Send a command to every site (and keep it in the events)."""
+        self._seq += 1
+        self._cmd.put(encode_control(COMMAND, 0, self._seq, {"command": name, **body}))
+        self._event("coordinator", name, body.get("reason"))
+
+    def _event(self, site: str, state: str, detail=None, at: float | None = None) -> None:
+        t = time.monotonic() - self._t0 if at is None else at
+        self.outcome.events.append((round(t, 4), site, state, detail))
+
+    def elapsed(self) -> float:
+        """Seconds since the coordinator started (the clock of :attr:`RunOutcome.events`)."""
+        return time.monotonic() - self._t0
+
+    def note(self, site: str, state: str, detail=None, *, at: float | None = None) -> None:
+        """Add an event of another actor (a fault injector) to the run's events."""
+        self._event(site, state, detail, at)
+
+    def _note_departures(self) -> None:
+        """A site whose liveliness token went away is an event, at the time it went."""
+        for site, t in list(self.watch.gone.items()):
+            if site not in self._departed:
+                self._departed.add(site)
+                self._event(site, "gone", "its liveliness token is gone", at=t - self._t0)
+
+    def _next_status(self, site: str, timeout: float) -> dict | None:
+        data = self._status[site].get(timeout)
+        if data is None:
+            return None
+        msg = self._decode(data)
+        if not isinstance(msg, Control) or msg.kind != STATUS:
+            return None
+        body = msg.body
+        state = body.get("state", "?")
+        if state != "running":
+            self._event(site, state, body.get("reason") or body.get("reasons"))
+        if self._on_event is not None:
+            self._on_event(site, state, body)
+        return body
+
+    def _await(self, want: set[str], timeout: float, sites=SITES) -> dict[str, dict]:
+        """The first status in ``want`` from each site; a site that leaves or times out is missing."""
+        got: dict[str, dict] = {}
+        end = time.monotonic() + timeout
+        while len(got) < len(sites) and time.monotonic() < end:
+            for site in sites:
+                if site in got:
+                    continue
+                body = self._next_status(site, 0.05)
+                if body is not None and body.get("state") in want:
+                    got[site] = body
+            self.watch.update()
+            self._note_departures()
+            gone = [s for s in sites if s in self.watch.gone and s not in got]
+            if gone:  # the others notice too and report: give them a moment
+                end = min(end, self.watch.gone[gone[0]] + 5.0)
+                if all(s in got or s in self.watch.gone for s in sites):
+                    break
+        return got
+
+    # ------------------------------------------------------------------ the life of a test
+    def run(self, *, ready_timeout: float = 60.0, accept_timeout: float = 900.0, run_timeout: float | None = None) -> RunOutcome:
+        """The whole life cycle; the outcome's ``state`` is the run's final state."""
+        out = self.outcome
+        if not self.watch.wait_for(SITES, ready_timeout):
+            missing = sorted(set(SITES) - self.watch.alive)
+            out.state, out.reason = "aborted", f"sites not up within {ready_timeout:g} s: {', '.join(missing)}"
+            return out
+        self._event("coordinator", "sites up")
+        self.command("propose", digest=digest(self.defn), test=dump_toml(self.defn))
+        answers = self._await({"accepted", "refused"}, accept_timeout)
+        out.accepted = answers
+        refused = [f"{site}: " + "; ".join(b.get("reasons", [])) for site, b in answers.items() if b["state"] == "refused"]
+        missing = [s for s in SITES if s not in answers]
+        if refused or missing:
+            out.state = "aborted"
+            out.reason = "refused: " + " | ".join(refused) if refused else \
+                f"no answer to the proposal from {', '.join(missing)} (left or timed out)"
+            self.command("abort", reason=out.reason)
+            return out
+        n_steps = int(answers["numerical"]["n_steps"])
+        policy = {"name": "lockstep"}
+        if self.defn.realtime:
+            try:
+                policy = self._pre_test_check(answers)
+            except Exception as exc:  # a refused policy (or a check that failed): nothing moved yet
+                out.state, out.reason = "aborted", str(exc)
+                self.command("abort", reason=out.reason)
+                return out
+        self.command("start", n_steps=n_steps, mode=self.defn.test.mode, rate_hz=self.defn.test.rate_hz,
+                     policy=policy, model=(answers["experimental"].get("model") or {}).get("data"))
+        if run_timeout is None:   # a lockstep run over CAN goes at about 5000 steps/s; leave room
+            slow = policy.get("pace", 1) / self.defn.ratio if policy.get("name") == "continuous" else 1.0
+            run_timeout = 120.0 + n_steps * (self.defn.dt * 3 * slow if self.defn.realtime else 2e-3)
+        reports = self._await({"finished"}, run_timeout)
+        out.reports = reports
+        self._conclude(reports)
+        self.command("exit")
+        return out
+
+    def _pre_test_check(self, answers: dict) -> dict:
+        """Measure the link, compute the partition's critical delay, decide the policy.
+
+        Refuses (``PolicyRefused``, one line naming the policies that would work) a real-time
+        coupling predicted unstable, unless the test says ``force``.  Returns the policy the sites
+        run, with its parameters from the measured link.
+        """
+        from rths.analysis.stability import check_policy, link_stats, recommend_policy
+        from rths.sites.distributed.link_check import lab_margin, policy_parameters
+
+        link = self.defn.link
+        self.command("probe", count=link.probes)
+        got = self._await({"probed"}, 60.0, sites=("numerical",))
+        probed = got.get("numerical")
+        if not probed or not probed.get("rtt_ms"):
+            raise RuntimeError("the link could not be measured (no probe came back)")
+        rtt = [v * 1e-3 for v in probed["rtt_ms"]]
+        stats = link_stats(rtt, lost=int(probed.get("lost", 0)))
+        margin = lab_margin(self.defn, answers["experimental"].get("model"))
+        advice = recommend_policy(margin, stats, safety_s=link.safety_ms * 1e-3, step_s=self.defn.dt,
+                                  extrapolation_limit=link.extrapolation_limit)
+        self.outcome.link = {"round_trip": stats.as_dict(), "critical_round_trip_ms": margin.link_delay_s * 1e3,
+                             "margin_ms": advice.margin_s * 1e3, "allowed": list(advice.allowed), "advice": advice.text,
+                             "policy": link.policy, "forced": bool(link.force and link.policy not in advice.allowed)}
+        self._event("coordinator", "link", advice.text)
+        if self._on_event is not None:
+            self._on_event("coordinator", "link", {"reason": advice.text})
+        check_policy(link.policy, advice, force=link.force)
+        policy = policy_parameters(self.defn, stats)
+        if policy["name"] == "predicted":   # both clocks start at one agreed (wall-clock) time
+            policy["t0"] = time.time() + 3.0
+        return policy
+
+    def _conclude(self, reports: dict[str, dict]) -> RunOutcome:
+        out = self.outcome
+        num, exp = reports.get("numerical"), reports.get("experimental")
+        self.watch.update()
+        missing = [s for s in SITES if s not in reports]
+        if missing:
+            gone = [s for s in missing if s in self.watch.gone]
+            site = (gone or missing)[0]
+            why = "left (its liveliness token is gone)" if gone else "sent no final report"
+            out.state, out.reason = "aborted", f"the {site} site {why}"
+            self.command("abort", reason=out.reason)
+            return out
+        outcomes = {num["outcome"], exp["outcome"]}
+        if "aborted" in outcomes:
+            out.state = "aborted"
+            out.reason = exp["reason"] if exp["outcome"] == "aborted" else num["reason"]
+        elif "void" in outcomes:
+            out.state = "void"
+            out.reason = exp["reason"] if exp["outcome"] == "void" else num["reason"]
+        else:
+            out.state = "completed"
+        out.criteria = dict(num.get("criteria") or {})
+        if out.criteria.get("J2_floor") is None and exp.get("J2_floor") is not None:
+            out.criteria["J2_floor"] = exp["J2_floor"]
+        timing = exp.get("timing") or {}
+        out.loop = {
+            "steps": int(num.get("steps", exp.get("steps", 0))),
+            "late_targets": int(exp.get("late_targets", 0)),
+            "predicted_steps": int(exp.get("predicted_steps", 0)),
+            "missed_cycles": int(timing.get("missed_cycles", 0)),
+            "latency_us": exp.get("link_latency_us") or {"p50": None, "p99": None, "max": None},
+            "tick_lateness_us": timing.get("lateness_us"),
+            "can_latency_us": timing.get("latency_us"),
+            "wall_s": num.get("wall_s"),
+            "policy": exp.get("policy"),
+            "held_steps": int(exp.get("held_steps") or 0),
+            "slowdown": exp.get("slowdown"),
+            "late_data": exp.get("late_data"),
+            "smith_model_error": num.get("smith_model_error"),
+        }
+        return out

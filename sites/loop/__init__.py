@@ -1,0 +1,10 @@
+"""rths.sites.loop: the one hybrid loop, its clocks and the sites that sit behind its seam.
+
+``base``        the ExperimentalSite and ExperimentalSetup protocols (the seam of the loop)
+``hybrid``      ``run_hybrid(numerical, site, clock)``: the one loop; Lockstep and Periodic clocks
+``local``       LocalSite: a controller and a setup in this process
+``multirate``   the numerical step spanning several actuator periods (predictor-corrector between)
+``link_sim``    a distributed test over a modelled link, simulated in process
+``timescale``   the numerics of the time-scale policies: jitter buffer, continuous time, Smith predictor
+``batch``       the hybrid loop for many independent runs at once (a batch axis on every state)
+"""

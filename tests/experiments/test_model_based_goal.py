@@ -1,0 +1,57 @@
+"""The model-based claim on a reduced campaign of the virtual RTHS benchmark (Silva et al. 2020).
+
+``model-based-fffb``, one design from the identified nominal model, on the benchmark's El Centro
+record x0.4, case 1, the nominal plant and the first four perturbed plants of the benchmark's
+distribution (seed 0): no void, ``J2_true`` <= 0.5 % nominal and <= 1.0 % perturbed,
+``J1_signed`` within +/-0.25 ms (issue 7).  The same design without the online adaptation of its
+feedforward (the fixed design) misses the goal on these plants: the adaptation is what buys it.
+The full campaign (three records, four cases, 20 perturbed plants, every controller) is
+``examples/campaign_controller_comparison.toml`` (``rths campaign``).
+"""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.slow  # 10 benchmark runs of 41 s and one identification
+
+DATA = Path("/work/shared/data/vrths-benchmark/elcentro.csv")
+DT = 1 / 4096
+
+
+@pytest.fixture(scope="module")
+def campaign():
+    if not DATA.exists():
+        pytest.skip(f"benchmark ground motions not found at {DATA} (../shared/data is not in the repo)")
+    from rths.emulator import BENCHMARK_PARAMS, perturbed_set
+    from rths.experiments.vrths import design_controller, identify_nominal, run_case
+    from rths.structures.ground_motion import read_csv
+
+    record = read_csv(DATA).scaled(0.4)
+    model = identify_nominal(DT)
+    plants = [(BENCHMARK_PARAMS, 0)] + [(p, 1 + i) for i, p in enumerate(perturbed_set(BENCHMARK_PARAMS, 4, 0))]
+    out = {}
+    for label, options in (("adaptive", {}), ("fixed", {"adapt": False})):
+        ctrl = design_controller("model-based-fffb", DT, model=model, options=options)
+        out[label] = [run_case(1, ctrl, record, params=p, seed=s).criteria for p, s in plants]
+    return out
+
+
+def test_model_based_fffb_meets_the_goal(campaign):
+    runs = campaign["adaptive"]
+    assert not any(r["void"] for r in runs)
+    assert runs[0]["J2_true"] <= 0.5
+    assert max(r["J2_true"] for r in runs[1:]) <= 1.0
+    assert max(abs(r["J1_signed"]) for r in runs) <= 0.25
+    # the measured J2 carries the sensor noise: it is far above what the actuator did
+    assert all(r["J2"] > 3 * r["J2_true"] for r in runs)
+
+
+def test_the_fixed_design_misses_it_on_the_same_plants(campaign):
+    fixed, adaptive = campaign["fixed"], campaign["adaptive"]
+    assert max(r["J2_true"] for r in fixed[1:]) > 1.0
+    assert max(abs(r["J1_signed"]) for r in fixed) > 0.25
+    for f, a in zip(fixed, adaptive):  # plant by plant, the adaptation helps
+        assert a["J2_true"] < f["J2_true"]
+    assert np.mean([a["J2_true"] for a in adaptive]) < 0.6 * np.mean([f["J2_true"] for f in fixed])
