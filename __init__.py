@@ -1,7 +1,10 @@
 """rths: distributed real-time hybrid simulation (RTHS) of structures.
 
-Subpackages
+Subpackages, bottom layer first (a module imports only from its own package and those below it;
+``tests/test_layers.py`` holds the order)
 -----------
+seams        The typed seams of the hybrid loop (numerical substructure, experimental site and
+             setup, controller), importable from every package; ``errors`` the error kinds.
 structures   Linear and hysteretic MDOF models, partitioning, integrators, ground motions.
 emulator     Physics of the lab: servo-hydraulic transfer system with control-structure
              interaction, sensors and converters, limits; the CAN nodes and their host process.

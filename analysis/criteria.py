@@ -51,6 +51,8 @@ import numpy as np
 
 #: the benchmark's J1 search window, in samples
 J1_MAX_LAG = 50
+#: the criteria reported for every run of a hybrid loop (None where a run cannot give one)
+CRITERIA = ("J1", "J2", "J3", "J4", "J5", "J6", "J7", "J8", "J9", "J2_floor", "J2_true", "J1_signed")
 
 
 def tracking_delay(xd: np.ndarray, xm: np.ndarray, dt: float, max_lag: int = J1_MAX_LAG) -> float:

@@ -14,7 +14,7 @@ the experimental site's ``daq`` stream, the hybrid and reference responses from 
 site's ``response`` stream, the sensor error from the recorded truth when an emulator knew it.
 
 Timing: ``daq`` of step ``k`` is measured at the end of step ``k`` (``t_k+1``), as
-:meth:`rths.sites.loop.base.ExperimentalSite.get_daq` returns it, so the measurement the loop compares
+:meth:`rths.seams.ExperimentalSite.get_daq` returns it, so the measurement the loop compares
 with the trial of step ``k`` is ``daq`` of step ``k - 1`` (and the rest state, zero, at ``k = 0``),
 the convention of :mod:`rths.sites.loop.hybrid` and of the benchmark's Simulink model.
 """

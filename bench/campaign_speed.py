@@ -70,7 +70,8 @@ def forced_response_per_run(record, model, dt, repeats: int = 3) -> dict:
     the lockstep loop with the same design, noise and quantisation off."""
     from rths.analysis import lti
     from rths.emulator import BENCHMARK_PARAMS
-    from rths.experiments.vrths import design_controller, run_case
+    from rths.controllers.base import design_controller
+    from rths.experiments.vrths import run_case
     from rths.structures.benchmark import vrths_case
 
     ctrl = design_controller(CONTROLLER, dt, model=model, options={"adapt": False})
@@ -115,7 +116,8 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
 
     from rths.emulator import BENCHMARK_PARAMS, perturbed_set
-    from rths.experiments.vrths import design_controller, identify_nominal, run_case
+    from rths.controllers.base import design_controller
+    from rths.experiments.vrths import identify_nominal, run_case
     from rths.experiments.vrths_batch import BenchmarkRun, run_benchmark_batch
     from rths.structures.ground_motion import elcentro, load_record
 

@@ -4,7 +4,7 @@ Four cases; the benchmark's El Centro, Kobe and Morgan Hill records from
 ``/work/shared/data/vrths-benchmark`` (the built-in El Centro 1940 record when that folder is
 absent), scale 0.4; the nominal plant and ``--perturbed N`` perturbed plants per case
 (``rths.emulator.perturbed_set``).  Runs go through the lead's runner
-(:func:`rths.experiments.vrths.run_case`, :func:`rths.experiments.vrths.design_controller`).  Model-based and
+(:func:`rths.experiments.vrths.run_case`, :func:`rths.controllers.base.design_controller`).  Model-based and
 adaptive controllers get one model identified from the nominal emulated plant (with its sensor
 noise), and one design serves every case and every perturbed plant.
 
@@ -80,7 +80,8 @@ def case_options(name, case, dt):
 def run_controller(name, records, cases, n_perturbed, model, seed, scale, bar=None, options=None):
     """All runs of one controller: {record: {case: {"nominal": crit, "perturbed": [crit]}}}."""
     from rths.emulator import BENCHMARK_PARAMS, perturbed_set
-    from rths.experiments.vrths import design_controller, run_case
+    from rths.controllers.base import design_controller
+    from rths.experiments.vrths import run_case
 
     dt = 1.0 / 4096
     t0 = time.perf_counter()
@@ -301,7 +302,8 @@ def stroke_figure(record, rname: str, case: int, model, path, scale: float = 0.4
     """
     from rths.analysis.plots import _figure, save_figure
     from rths.sites.lab.tracking import trajectory
-    from rths.experiments.vrths import design_controller, run_case
+    from rths.controllers.base import design_controller
+    from rths.experiments.vrths import run_case
 
     dt = 1.0 / 4096
     scaled = record.scaled(scale)

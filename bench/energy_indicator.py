@@ -31,7 +31,9 @@ import numpy as np
 from rths.analysis.energy import (DEFAULT_MIN_ENERGY, DEFAULT_THRESHOLD, DEFAULT_WINDOW, EnergyIndicator,
                                   critical_loss_factor, interface_energy)
 from rths.emulator import BENCHMARK_PARAMS
-from rths.experiments.vrths import design_controller, run_case
+from rths.controllers.base import design_controller
+from rths.experiments.vrths import identify_nominal
+from rths.experiments.vrths import run_case
 from rths.structures.benchmark import vrths_case
 from rths.structures.ground_motion import elcentro, read_csv
 
@@ -107,7 +109,7 @@ def main() -> None:
     ap.add_argument("--no-plot", action="store_true")
     args = ap.parse_args()
 
-    fffb = design_controller("model-based-fffb", DT)  # one design from the identified nominal plant
+    fffb = design_controller("model-based-fffb", DT, identify=identify_nominal)  # one design from the identified nominal plant
     results = {"threshold": args.threshold, "window_s": args.window, "min_energy_J": args.min_energy,
                "rate_hz": 1 / DT, "machine": platform.node(), "runs": []}
     figure_data = None

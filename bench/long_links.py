@@ -46,8 +46,10 @@ from rths.sites.loop.link_sim import (continuous_pace, probe_round_trip, simulat
 from rths.sites.loop.hybrid import run_hybrid
 from rths.sites.loop.local import LocalSite
 from rths.sites.loop.timescale import ModelLab, ModelPlant
-from rths.experiments.vrths import design_controller, identify_nominal, reference_response
-from rths.sites.distributed.wan import WanProfile
+from rths.controllers.base import design_controller
+from rths.structures.benchmark import reference_response
+from rths.experiments.vrths import identify_nominal
+from rths.bus.link_model import WanProfile
 from rths.structures.benchmark import vrths_case
 from rths.structures.ground_motion import read_csv
 from rths.structures.integrators import make_integrator

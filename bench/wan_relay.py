@@ -24,7 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
-from rths.sites.distributed.wan import LinkChannel, TcpRelay, WanProfile
+from rths.bus.link_model import LinkChannel, WanProfile
+from rths.sites.distributed.wan import TcpRelay
 
 MSG = struct.Struct("<qq")
 

@@ -437,15 +437,15 @@ def _od_default(od: Any, index: int, sub: int) -> Any:
 
 
 def eds_path() -> Path:
-    """The EDS of the rths emulated actuator shipped in :mod:`rths.emulator` (``data/``)."""
+    """The EDS of the rths CiA 408 actuator, shipped in :mod:`rths.bus` (``data/``)."""
     from importlib.resources import files
 
-    return Path(str(files("rths.emulator") / "data" / "rths_actuator.eds"))
+    return Path(str(files("rths.bus") / "data" / "rths_actuator.eds"))
 
 
 
 # ----------------------------------------------------------------------------------------
-# the rths CiA 408 actuator (emulator/data/rths_actuator.eds)
+# the rths CiA 408 actuator (bus/data/rths_actuator.eds)
 # ----------------------------------------------------------------------------------------
 
 #: Units of the scaled integers on the wire: metres, newtons and m/s^2 per count.  The 18-bit

@@ -2,8 +2,8 @@
 
 The experimental site of a semi-active test has two devices on its bus: the actuator's CiA 408
 node (:class:`~rths.bus.canopen_master.CanMaster`) and the damper's current driver
-(:mod:`rths.emulator.current_driver_node` emulates one; its object dictionary is the shipped
-``rths_current_driver.eds``).  :class:`CurrentDriverClient` rides on the actuators' master: the
+(:mod:`rths.emulator.current_driver_node` emulates one; its wire is
+:mod:`rths.bus.current_driver_proto`).  :class:`CurrentDriverClient` rides on the actuators' master: the
 same bus, the same SYNC, the master's heartbeat and EMCY watch (:meth:`CanMaster.watch`), and
 the master waits for the driver's TPDO1 in every cycle like for the actuators' TPDOs
 (:attr:`CanMaster.cyclic_tpdos`).  Per step the site sends the current set-point
@@ -22,8 +22,8 @@ import canopen
 
 from rths.bus.canopen_master import CanMaster
 from rths.bus.canopen_proto import check_node_id
-from rths.emulator.current_driver_node import (ACTUAL_COB_BASE, SETPOINT_COB_BASE, STATUS_ENABLED, STATUS_FAULT,
-                                               DriverObj, current_driver_eds_path, decode_actual, encode_setpoint)
+from rths.bus.current_driver_proto import (ACTUAL_COB_BASE, SETPOINT_COB_BASE, STATUS_ENABLED, STATUS_FAULT,
+                                           DriverObj, current_driver_eds_path, decode_actual, encode_setpoint)
 from rths.errors import ProtocolError
 
 __all__ = ["CurrentDriverClient", "DRIVER_PRODUCT_CODE"]

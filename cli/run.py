@@ -184,7 +184,8 @@ def start_sites(defn, run_dir: Path, *, relay: bool = False):
 
     relay_obj = None
     if relay:
-        from rths.sites.distributed.wan import TcpRelay, WanProfile
+        from rths.bus.link_model import WanProfile
+        from rths.sites.distributed.wan import TcpRelay
 
         profile = (WanProfile.load(defn.path(link.wan_profile)) if link.wan_profile else
                    WanProfile(delay_ms=link.wan_delay_ms / 2.0, jitter_ms=link.wan_jitter_ms / 2 ** 0.5))

@@ -65,7 +65,8 @@ def run(args) -> int:
     from rths.emulator import BENCHMARK_PARAMS, perturbed_set
     from rths.emulator.setup import benchmark_setup
     from rths.sites.lab.tracking import run_tracking, tracking_metrics, trajectory
-    from rths.experiments.vrths import design_controller
+    from rths.controllers.base import design_controller
+    from rths.experiments.vrths import identify_nominal
 
     _validate(args)
     dt = 1.0 / args.rate
@@ -75,7 +76,7 @@ def run(args) -> int:
         record = load_scaled_record(args)
     traj = trajectory(args.signal, dt=dt, amplitude=args.amplitude, freq_hz=args.freq, band_hz=band,
                       duration_s=args.duration, seed=args.seed, record=record, case=args.case)
-    ctrl = design_controller(args.controller, dt, model=args.model)
+    ctrl = design_controller(args.controller, dt, model=args.model, identify=identify_nominal)
     params = BENCHMARK_PARAMS
     if args.perturbed_seed is not None:
         params = perturbed_set(BENCHMARK_PARAMS, 1, args.perturbed_seed)[0]

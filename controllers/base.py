@@ -11,8 +11,9 @@ lockstep loop, behind the CAN master in the experimental site, and in replay.
 
 from __future__ import annotations
 
+import inspect
 from abc import ABC, abstractmethod
-from typing import ClassVar
+from typing import Callable, ClassVar
 
 import numpy as np
 
@@ -103,6 +104,57 @@ def make_controller(name: str, dt: float, **options) -> Controller:
         ) from None
     return cls(dt, **options)
 
+
+
+def design_controller(name: str, dt: float, *, model=None, options: dict | None = None,
+                      identify: Callable | None = None) -> Controller:
+    """Build a controller; model-based ones get an identified model (never the true plant).
+
+    Parameters
+    ----------
+    name : str
+        A registered controller (:func:`available`).
+    dt : float
+        Sample period (s).
+    model : IdentifiedModel or str, optional
+        An identified model (:class:`rths.identification.siso.IdentifiedModel`) or the path of a
+        model file; used when the controller needs one (``needs_model``).
+    options : dict, optional
+        The controller's keyword options.
+    identify : callable, optional
+        ``identify(dt) -> model``, called when the controller needs a model and none is given.
+
+    Raises
+    ------
+    ValueError
+        An unknown name, options the design refuses, or a model-based controller without a model
+        and without ``identify``.
+    """
+    options = dict(options or {})
+    if name not in available():
+        raise ValueError(f"unknown controller {name!r}; choose one of: {', '.join(sorted(CONTROLLERS))}")
+    cls = CONTROLLERS[name]
+    if cls.needs_model:
+        if model is None:
+            if identify is None:
+                raise ValueError(f"controller {name!r} is designed from an identified model: give a model "
+                                 "(a model file from `rths identify`) or an identification to run")
+            model = identify(dt)
+        elif isinstance(model, str):
+            from rths.identification.siso import IdentifiedModel
+
+            model = IdentifiedModel.load(model)
+        options["model"] = model
+    try:
+        return cls(dt, **options)
+    except ValueError as exc:   # an option of the right name with a value the design cannot take
+        shown = {k: v for k, v in options.items() if k != "model"}
+        raise ValueError(f"controller {name!r} options {shown}: {exc} (check --option KEY=VALUE; "
+                         f"`rths controllers {name}` lists them)") from None
+    except TypeError as exc:
+        valid = [n for n in inspect.signature(cls.__init__).parameters if n not in ("self", "dt", "model")]
+        raise ValueError(f"controller {name!r} does not take these options ({exc}); "
+                         f"its options are: {', '.join(valid) or 'none'}") from None
 
 class DiscreteSISO:
     """A scalar discrete transfer function b(z)/a(z) in direct form II transposed.

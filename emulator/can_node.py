@@ -1,7 +1,7 @@
 """An emulated CiA 408 servo-hydraulic actuator controller: one CANopen node.
 
 The node is the device side of the CAN wire (CANopen CiA 301 and the fluid-power profile CiA 408): an object dictionary typed by the
-shipped EDS (``emulator/data/rths_actuator.eds``), NMT slave, SDO server, heartbeat producer,
+shipped EDS (``bus/data/rths_actuator.eds``), NMT slave, SDO server, heartbeat producer,
 RPDO set-points, TPDO sensor values on SYNC, EMCY on every fault, the CiA 408 device state
 machine and the device-level watchdogs and limits.  It keeps no socket: it consumes frames and
 returns the frames to send, as ``(cob_id, data)`` tuples, so that one

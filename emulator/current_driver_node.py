@@ -3,7 +3,7 @@
 Beside the actuator's CiA 408 node (:mod:`rths.emulator.can_node`) the damper has its own
 device on the bus: a current driver whose set-point the semi-active controller of the numerical
 site commands every step.  The node has the object dictionary of the shipped EDS
-``emulator/data/rths_current_driver.eds`` (no standard device profile fits a current driver, so
+``bus/data/rths_current_driver.eds`` (no standard device profile fits a current driver, so
 the set-point and the actual value are vendor objects), NMT slave, SDO server, heartbeat
 producer and EMCY, built from the same pieces as the actuator node
 (:class:`~rths.bus.canopen_proto.ObjectStore`, :class:`~rths.bus.canopen_proto.SdoServer`,
@@ -46,77 +46,19 @@ from __future__ import annotations
 
 import math
 import struct
-from pathlib import Path
 from typing import Protocol
 
 from rths.bus.canopen_proto import (
-    ABORT, EMCY_BASE, HEARTBEAT_BASE, RPDO_BASE, SDO_RX_BASE, SDO_TX_BASE, TPDO_BASE, Emcy,
+    ABORT, EMCY_BASE, HEARTBEAT_BASE, SDO_RX_BASE, SDO_TX_BASE, Emcy,
     NmtCommand, NmtState, ObjectStore, PdoCodec, SdoAbort, SdoServer,
 )
+from rths.bus.current_driver_proto import (CURRENT_UNIT, STATUS_AT_LIMIT, milliamps,
+                                           STATUS_CLIPPED, STATUS_ENABLED, STATUS_FAULT, DriverObj,
+                                           current_driver_eds_path)
 
 from .can_node import Frame, PdoDevice
 
-__all__ = ["CurrentDriverNode", "DriverObj", "current_driver_eds_path", "encode_setpoint",
-           "decode_actual", "CURRENT_UNIT", "SETPOINT_COB_BASE", "ACTUAL_COB_BASE", "STATUS_ENABLED", "STATUS_AT_LIMIT", "STATUS_CLIPPED",
-           "STATUS_FAULT"]
-
-#: Amperes per count of 0x2100 and 0x2110 (mA).
-CURRENT_UNIT = 1e-3
-STATUS_ENABLED, STATUS_AT_LIMIT, STATUS_CLIPPED, STATUS_FAULT = 0x1, 0x2, 0x4, 0x8
-_INT16 = (-(2 ** 15), 2 ** 15 - 1)
-_SETPOINT_PDO = struct.Struct("<hH")
-#: COB-IDs of the default mapping, for a master: set-points to ``0x200 + node`` (RPDO1), actual
-#: current from ``0x180 + node`` (TPDO1).
-SETPOINT_COB_BASE, ACTUAL_COB_BASE = RPDO_BASE[0], TPDO_BASE[0]
-_ACTUAL_PDO = struct.Struct("<hHH")
-
-
-class DriverObj:
-    """(index, sub) of the current driver's objects."""
-
-    DEVICE_TYPE = (0x1000, 0)
-    ERROR_REGISTER = (0x1001, 0)
-    CYCLE_PERIOD = (0x1006, 0)
-    HEARTBEAT_TIME = (0x1017, 0)
-    RPDO1_COB_ID = (0x1400, 1)
-    RPDO1_EVENT_TIMER = (0x1400, 5)
-    CURRENT_SETPOINT = (0x2100, 0)
-    SETPOINT_COUNTER = (0x2103, 0)
-    CURRENT_ACTUAL = (0x2110, 0)
-    CYCLE_COUNTER = (0x2111, 0)
-    STATUS = (0x2112, 0)
-    TIME_CONSTANT = (0x2120, 1)
-    RATED_CURRENT = (0x2120, 2)
-    SETPOINT_RANGE = (0x2120, 3)
-    LAST_FAULT = (0x2130, 1)
-    FAULT_RESET = (0x2130, 2)
-    SAMPLE_RATE = (0x2150, 0)
-
-
-def current_driver_eds_path() -> Path:
-    """The EDS of the emulated current driver shipped in :mod:`rths.emulator` (``data/``)."""
-    from importlib.resources import files
-
-    return Path(str(files("rths.emulator") / "data" / "rths_current_driver.eds"))
-
-
-def _milliamps(current: float) -> int:
-    """``current`` (A) as INTEGER16 mA, rounded and saturated; NaN reads 0."""
-    if current != current:
-        return 0
-    return round(min(max(current / CURRENT_UNIT, float(_INT16[0])), float(_INT16[1])))
-
-
-def encode_setpoint(current: float, counter: int) -> bytes:
-    """RPDO1 payload of the default mapping: set-point (A, sent in mA) and set-point counter."""
-    return _SETPOINT_PDO.pack(_milliamps(current), counter & 0xFFFF)
-
-
-def decode_actual(data: bytes) -> tuple[float, int, int]:
-    """TPDO1 payload of the default mapping: ``(actual current A, cycle counter, status)``."""
-    ma, cycle, status = _ACTUAL_PDO.unpack(bytes(data))
-    return ma * CURRENT_UNIT, cycle, status
-
+__all__ = ["CurrentDriverNode", "DamperCurrent"]
 
 class DamperCurrent(Protocol):
     """What the node drives: the damper's driver set-point and its actual current."""
@@ -263,7 +205,7 @@ class CurrentDriverNode(PdoDevice):
         """After the physics of one SYNC: the actual current into 0x2110, then TPDO1."""
         values = self.store.values
         actual = float(self.damper.current)
-        values[DriverObj.CURRENT_ACTUAL] = _milliamps(actual)
+        values[DriverObj.CURRENT_ACTUAL] = milliamps(actual)
         rated = values[DriverObj.RATED_CURRENT]
         status = (STATUS_ENABLED if self.nmt == NmtState.OPERATIONAL and not self.fault else 0)
         status |= STATUS_AT_LIMIT if abs(actual) >= rated * (1 - 1e-9) else 0
@@ -315,7 +257,7 @@ class CurrentDriverNode(PdoDevice):
     def _emcy_frame(self, code: int) -> Frame:
         """EMCY with vendor bytes: set-point (mA, i16), cycle counter (u16), 1 zero byte."""
         emcy = Emcy(code, self.store.values[DriverObj.ERROR_REGISTER],
-                    struct.pack("<hHx", _milliamps(self.setpoint), self.cycle))
+                    struct.pack("<hHx", milliamps(self.setpoint), self.cycle))
         self.faults.append(emcy)
         return (EMCY_BASE + self.node_id, emcy.encode())
 

@@ -54,7 +54,8 @@ from rths.bus.canopen_proto import (
 )
 
 from rths.emulator.can_node import CanNode, Frame
-from rths.emulator.current_driver_node import CurrentDriverNode, DriverObj
+from rths.bus.current_driver_proto import DriverObj
+from rths.emulator.current_driver_node import CurrentDriverNode
 from rths.emulator.limits import Limits
 from rths.emulator.sensors import NOISE_RMS_F, NOISE_RMS_X, BandLimitedNoise
 from rths.emulator.setup import benchmark_setup
@@ -65,8 +66,10 @@ from rths.emulator.transfer_system import (BENCHMARK_PARAMS, LinearTransferSyste
 
 #: Default polling lead before an expected SYNC (s); see :class:`EmulatorHost`.
 DEFAULT_SPIN = 400e-6
+#: how long a SIGUSR1 makes the host drop its TPDOs (s; ``rths run --inject can:drop``)
+DROP_S = 0.2
 
-__all__ = ["DEFAULT_SPIN", "NodeConfig", "SpecimenConfig", "DamperConfig", "HostConfig", "EmulatorHost", "load_host_config",
+__all__ = ["DEFAULT_SPIN", "DROP_S", "NodeConfig", "SpecimenConfig", "DamperConfig", "HostConfig", "EmulatorHost", "load_host_config",
            "host_config", "serve_emulator", "spawn_emulator", "stop_process", "die_with_parent", "node_ids"]
 
 _MODES = {"axis_position": ControlMode.AXIS_POSITION, "closed_loop_spool": ControlMode.CLOSED_LOOP_SPOOL}
@@ -623,8 +626,6 @@ def serve_emulator(url: str, config=None, *, spin: float = DEFAULT_SPIN, stop: t
         gc.freeze()
         ids = config.device_ids()
         if threading.current_thread() is threading.main_thread():   # rths run --inject can:drop
-            from rths.sites.lab.faults import DROP_S
-
             def drop(*_):
                 host.drop_until = host.clock() + DROP_S
             signal.signal(signal.SIGUSR1, drop)

@@ -84,7 +84,7 @@ class EmulatedSetup:
     #: an emulated setup is never late and has no wire latency (the setup interface of real time)
     late = False
     latency = float("nan")
-    #: the physics is in this process: a step is one call (rths.sites.loop.base.ExperimentalSetup)
+    #: the physics is in this process: a step is one call (rths.seams.ExperimentalSetup)
     split_step = False
 
     def reset(self, period: float = 0.0) -> None:  # noqa: ARG002 - no clock: lockstep and real time alike

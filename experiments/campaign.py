@@ -400,7 +400,7 @@ _DESIGNS: dict = {}   # per worker process: a design serves every task of its co
 
 def _design(task: Task, case: int):
     from rths.controllers.efc import pseudo_dynamic_stiffness
-    from rths.experiments.vrths import design_controller
+    from rths.controllers.base import design_controller
     from rths.structures.benchmark import vrths_case
 
     dt = 1.0 / task.rate_hz

@@ -228,7 +228,7 @@ def open_damper_can_setup(url: str, config=None, **kwargs):
 class IdealDamperSite:
     """An ideal actuator: the damper model moves exactly along the trials (no noise, no delay).
 
-    An :class:`~rths.sites.loop.base.ExperimentalSite` for the numerical reference of a test: at the end
+    An :class:`~rths.seams.ExperimentalSite` for the numerical reference of a test: at the end
     of step ``k`` the damper (:class:`~rths.emulator.mr_damper.MRDamper`) is at the trial of step
     ``k + 1`` (the hybrid loop sends it before executing step ``k``), with the current set-point
     of step ``k`` held over the step.
@@ -325,7 +325,7 @@ def _absolute_accelerations(structure: LinearStructure, gamma: np.ndarray):
 class AuxiliarySubstructure:
     """A numerical substructure whose trials carry a device command: ``aux = [command(k, sub, r)]``.
 
-    Wraps a numerical substructure (:class:`~rths.structures.substructure.NumericalSubstructure`)
+    Wraps a numerical substructure (:class:`~rths.seams.NumericalSubstructure`)
     and computes, with each trial, the auxiliary command the hybrid loop sends with it
     (:func:`rths.sites.loop.hybrid.run_hybrid` passes ``numerical.aux`` to ``set_trial``): here the MR
     damper's current set-point from a semi-active law.  ``command(k, numerical, r)`` gets the
@@ -566,7 +566,7 @@ def design_actuator_controller(name: str = "model-based-fffb", dt: float = 1.0 /
                                oil_column_factor: float = 1.0):
     """The actuator's outer-loop controller; model-based ones from :func:`identify_damper_actuator`
     (of the actuator with ``oil_column_factor``, as :func:`damper_setup`)."""
-    from rths.experiments.vrths import design_controller
+    from rths.controllers.base import design_controller
 
     return design_controller(name, dt, model=model, options=options,
                              identify=lambda step: identify_damper_actuator(

@@ -14,16 +14,13 @@ from typing import Callable
 
 import numpy as np
 
-from rths.analysis.criteria import evaluate
-from rths.controllers.base import CONTROLLERS, Controller, available, make_controller
+from rths.analysis.criteria import CRITERIA
+from rths.controllers.base import Controller, design_controller, make_controller
+from rths.emulator import BENCHMARK_PARAMS
 from rths.sites.loop.hybrid import HybridResult, run_hybrid
 from rths.sites.loop.local import LocalSite
-from rths.structures.response import exact_response
+from rths.structures.benchmark import reference_response
 from rths.structures.substructure import IntegratedSubstructure
-
-#: criteria reported for every run
-CRITERIA = ("J1", "J2", "J3", "J4", "J5", "J6", "J7", "J8", "J9", "J2_floor", "J2_true", "J1_signed")
-
 
 @dataclass
 class CaseResult:
@@ -39,32 +36,11 @@ class CaseResult:
         return self.run.void
 
 
-def _nominal_params():
-    from rths.emulator import BENCHMARK_PARAMS
-
-    return BENCHMARK_PARAMS
-
-
 def default_setup(params, dt: float, seed: int, noise: bool = True, quantize: bool = True):
     """The in-process emulated benchmark setup (D/A, plant, sensors, A/D)."""
     from rths.emulator.setup import benchmark_setup
 
     return benchmark_setup(params=params, dt=dt, seed=seed, noise=noise, quantize=quantize)
-
-
-def reference_response(case, params, ag: np.ndarray, dt: float) -> np.ndarray:
-    """Exact linear response of the whole structure with the specimen actually in the lab.
-
-    The numerical part plus the (possibly perturbed) specimen ``params.me, ce, ke`` at the
-    experimental DOF: for the nominal plant this is the benchmark's reference structure.
-    """
-    part = case.partition
-    num = part.numerical
-    g = part.Gamma[:, 0]
-    M = num.M + params.me * np.outer(g, g)
-    C = num.C + params.ce * np.outer(g, g)
-    K = num.K + params.ke * np.outer(g, g)
-    return exact_response(M, C, K, -part.reference.M @ case.iota, ag, dt)
 
 
 def run_case(case: int, controller: Controller | str, record, *, rate_hz: float = 4096.0,
@@ -83,7 +59,7 @@ def run_case(case: int, controller: Controller | str, record, *, rate_hz: float 
         Ground motion, already scaled; resampled here to ``rate_hz`` by linear interpolation.
     params : ServoHydraulicParams, optional
         Transfer-system plant; the benchmark's nominal code values by default.
-    setup : rths.sites.loop.base.ExperimentalSetup, optional
+    setup : rths.seams.ExperimentalSetup, optional
         Replaces the in-process emulated setup (e.g. a CAN setup); ``params`` still defines the
         specimen used for the reference response.
     numerical : callable, optional
@@ -96,7 +72,7 @@ def run_case(case: int, controller: Controller | str, record, *, rate_hz: float 
 
     dt = 1.0 / float(rate_hz)
     bc = vrths_case(case)
-    params = params if params is not None else _nominal_params()
+    params = params if params is not None else BENCHMARK_PARAMS
     ag = record.resampled(rate_hz).accel
     part = bc.partition
     load = np.outer(ag, -part.reference.M @ bc.iota)
@@ -114,67 +90,12 @@ def run_case(case: int, controller: Controller | str, record, *, rate_hz: float 
     err = run.sensor_error
     if err is None and not run.void:  # the truth is behind the CAN wire: the setup may replay its noise
         err = setup.ideal_sensor_error(run.xd)
-    return CaseResult(case=case, run=run, x_reference=x_ref, criteria=run_criteria(run, x_ref, err))
-
-
-def run_criteria(run: HybridResult, x_ref: np.ndarray, sensor_error: np.ndarray | None = None) -> dict:
-    """The benchmark's criteria of one run (None for every criterion of a void run), its peak
-    force, and ``void`` (with ``void_reason``).
-
-    ``sensor_error`` (measured minus true displacement, or an ideal actuator's through the same
-    measurement chain) gives ``J2_floor``; without it ``J2_floor`` is None.
-    """
-    if run.void:
-        crit = {k: None for k in CRITERIA}
-    else:
-        crit = {k: None for k in CRITERIA}
-        # the truth is known where the site knows it (true_x recorded): J2_true; J2_floor from the
-        # sensor error given (measured minus true, or an ideal actuator's behind a CAN wire)
-        crit.update(evaluate(run.dt, run.xd, run.xm, run.x_hybrid, x_ref[: run.steps], sensor_error=sensor_error,
-                             true_x=run.true_x))
-    peak_f = float(np.max(np.abs(run.true_f if run.true_f is not None else run.fm))) if run.steps else 0.0
-    crit.update(peak_force_N=peak_f, void=run.void)
-    if run.void:
-        crit["void_reason"] = run.void_reason
-    return crit
-
-
-def design_controller(name: str, dt: float, *, model=None, options: dict | None = None,
-                      identify: Callable | None = None) -> Controller:
-    """Build a controller; model-based ones get an identified model (never the true plant).
-
-    ``model`` is an identified model object or a path to a model file; when a controller needs a
-    model and none is given, ``identify()`` is called (by default: identify the nominal emulated
-    benchmark plant with :mod:`rths.identification.siso`).
-    """
-    options = dict(options or {})
-    if name not in available():
-        raise ValueError(f"unknown controller {name!r}; choose one of: {', '.join(sorted(CONTROLLERS))}")
-    cls = CONTROLLERS[name]
-    if getattr(cls, "needs_model", False):
-        if model is None:
-            model = (identify or identify_nominal)(dt)
-        elif isinstance(model, str):
-            from rths.identification.siso import IdentifiedModel
-
-            model = IdentifiedModel.load(model)
-        options["model"] = model
-    try:
-        return cls(dt, **options)
-    except ValueError as exc:   # an option of the right name with a value the design cannot take
-        shown = {k: v for k, v in options.items() if k != "model"}
-        raise ValueError(f"controller {name!r} options {shown}: {exc} (check --option KEY=VALUE; "
-                         f"`rths controllers {name}` lists them)") from None
-    except TypeError as exc:
-        import inspect
-
-        valid = [n for n in inspect.signature(cls.__init__).parameters if n not in ("self", "dt", "model")]
-        raise ValueError(f"controller {name!r} does not take these options ({exc}); "
-                         f"its options are: {', '.join(valid) or 'none'}") from None
+    return CaseResult(case=case, run=run, x_reference=x_ref, criteria=run.criteria(x_ref, err))
 
 
 def identify_nominal(dt: float, seed: int = 12345):
-    """Identify the nominal emulated benchmark plant (with its sensor noise) for model-based design."""
+    """Identify the nominal emulated benchmark plant (with its sensor noise) for model-based design
+    (the ``identify`` of :func:`rths.controllers.base.design_controller` for the benchmark)."""
     from rths.sites.lab.identification import identify_benchmark_plant
 
     return identify_benchmark_plant(dt=dt, seed=seed)
@@ -210,8 +131,8 @@ def run_benchmark(controller: str, record, *, record_name: str, scale: float, ca
     from rths.emulator import perturbed_set
 
     dt = 1.0 / float(rate_hz)
-    nominal = _nominal_params()
-    ctrl = design_controller(controller, dt, model=model, options=options)
+    nominal = BENCHMARK_PARAMS
+    ctrl = design_controller(controller, dt, model=model, options=options, identify=identify_nominal)
     scaled = record.scaled(scale)
     out = {"controller": controller, "options": dict(options or {}), "record": record_name, "scale": scale, "rate_hz": rate_hz,
            "integrator": integrator, "seed": seed, "cases": {}}

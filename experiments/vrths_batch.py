@@ -17,7 +17,9 @@ from typing import Callable, Sequence
 import numpy as np
 
 from rths.controllers.base import Controller
-from rths.experiments.vrths import CaseResult, _nominal_params, reference_response
+from rths.structures.benchmark import reference_response
+from rths.emulator import BENCHMARK_PARAMS
+from rths.experiments.vrths import CaseResult
 
 __all__ = ["BenchmarkRun", "BatchOutcome", "run_benchmark_batch", "batch_support"]
 
@@ -91,7 +93,7 @@ def run_benchmark_batch(runs: Sequence[BenchmarkRun], controller: Controller, *,
     if not runs:
         raise ValueError("run_benchmark_batch needs at least one run")
     dt = 1.0 / float(rate_hz)
-    nominal = _nominal_params()
+    nominal = BENCHMARK_PARAMS
     # runs of one case next to each other: they share the integrator's transition matrix
     order = sorted(range(len(runs)), key=lambda i: runs[i].case)
     cases, integrators, ags, records = {}, {}, [], {}

@@ -25,8 +25,9 @@ import numpy as np
 
 from .models import LinearStructure, modal_damping
 from .partition import Partition, earthquake_load, split
+from .response import exact_response
 
-__all__ = ["BenchmarkCase", "vrths_case", "structure_from_spec", "VRTHS_KR", "VRTHS_CASES",
+__all__ = ["BenchmarkCase", "vrths_case", "structure_from_spec", "reference_response", "VRTHS_KR", "VRTHS_CASES",
            "SPECIMEN_ME", "SPECIMEN_KE", "SPECIMEN_ZETA"]
 
 #: Condensed lateral stiffness of the benchmark frame, N/m (same in all four cases).
@@ -157,3 +158,19 @@ def structure_from_spec(spec: str) -> BenchmarkCase:
         return vrths_case(int(arg))
     raise ValueError(f"--structure {spec!r} not understood: use vrths:1, vrths:2, vrths:3 or "
                      f"vrths:4 (the virtual RTHS benchmark cases)")
+
+
+def reference_response(case: BenchmarkCase, params, ag: np.ndarray, dt: float) -> np.ndarray:
+    """Exact linear response of the whole structure with the specimen actually in the lab.
+
+    The numerical part plus the (possibly perturbed) specimen ``params.me, ce, ke`` (mass,
+    damping, stiffness; a :class:`~rths.emulator.transfer_system.ServoHydraulicParams`) at the
+    experimental DOF: for the nominal plant this is the benchmark's reference structure.
+    """
+    part = case.partition
+    num = part.numerical
+    g = part.Gamma[:, 0]
+    M = num.M + params.me * np.outer(g, g)
+    C = num.C + params.ce * np.outer(g, g)
+    K = num.K + params.ke * np.outer(g, g)
+    return exact_response(M, C, K, -part.reference.M @ case.iota, ag, dt)

@@ -445,7 +445,7 @@ Dof = tuple[int, int]
 class OpenSeesSubstructure:
     """An openseespy model advanced by OpenSees in the hybrid loop's step interface.
 
-    Implements :class:`rths.structures.substructure.NumericalSubstructure`: ``reset()`` builds the
+    Implements :class:`rths.seams.NumericalSubstructure`: ``reset()`` builds the
     model at rest and returns the trial of step 0, ``step(k, r)`` applies the measured forces
     ``r`` (one per interface DOF, held over the step) and advances OpenSees by ``analyze(1, dt)``
     to ``t_k``.  The equation of motion is rths's ``M a + C v + K x + Gamma r = p``.

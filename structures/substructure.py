@@ -1,4 +1,4 @@
-"""The numerical substructure of a hybrid test, in the step interface the hybrid loop drives.
+"""Built-in numerical substructures of a hybrid test (the :class:`rths.seams.NumericalSubstructure` seam).
 
 A *numerical substructure* is whatever computes where the actuators must go: the structure's
 model, its time integrator and its loading (ground motion), seen from the interface.  The
@@ -30,53 +30,11 @@ References
 
 from __future__ import annotations
 
-from typing import Protocol, runtime_checkable
-
 import numpy as np
 
-__all__ = ["Trial", "NumericalSubstructure", "IntegratedSubstructure", "PrescribedTrajectory"]
+from rths.seams import Trial
 
-#: desired displacement, velocity and acceleration of the actuator DOFs (floats or 1-D arrays)
-Trial = tuple
-
-
-@runtime_checkable
-class NumericalSubstructure(Protocol):
-    """What the hybrid loop needs of a numerical substructure.
-
-    Attributes
-    ----------
-    dt : float
-        Step (s).
-    n_steps : int
-        Steps of the whole test (the length of the loading).
-    n_actuators : int
-        Actuator DOFs at the interface.
-    response : ndarray
-        Current displacement of the recorded DOFs (after :meth:`reset` or :meth:`step`); a fresh
-        array each step, so the loop may keep it without copying.
-    aux : ndarray or None
-        Auxiliary commands computed with the current trial for devices at the experimental site
-        besides the actuators (e.g. a semi-active damper's current, Dyke et al. 1996); None when
-        there are none.  The loop passes them to ``ExperimentalSite.set_trial(..., aux=)``.
-    """
-
-    dt: float
-    n_steps: int
-    n_actuators: int
-    aux: np.ndarray | None
-
-    def reset(self) -> Trial:
-        """Rest at step 0; return the trial ``(xd, vd, ad)`` of step 0."""
-        ...
-
-    def step(self, k: int, r) -> Trial:
-        """Advance to step ``k`` with the measured restoring force ``r``; return trial ``k``."""
-        ...
-
-    @property
-    def response(self) -> np.ndarray:
-        ...
+__all__ = ["IntegratedSubstructure", "PrescribedTrajectory"]
 
 
 class IntegratedSubstructure:

@@ -36,6 +36,7 @@ from rths.bus.messages import (EVENT, STATUS, Control, Decoder, Trial, encode_co
 from rths.bus.sequence import SequenceChecker
 from rths.bus.zenoh import Inbox, LivelinessWatch, key
 from rths.errors import LinkSilentError, RthsError
+from rths.seams import SupervisedSite
 from rths.sites.loop.hybrid import Lockstep, LoopTiming, Periodic, StepSeries
 
 __all__ = ["ActorSite", "ServeReport", "Policy"]
@@ -100,7 +101,8 @@ class ActorSite:
     ----------
     session : zenoh.Session
     test_id : str
-    local : LocalSite
+    local : rths.seams.SupervisedSite
+        The lab's site behind its interlocks (a SafetySupervisor around a LocalSite).
     watch : LivelinessWatch
         Liveliness of the other sites.
     dt : float
@@ -114,7 +116,7 @@ class ActorSite:
         Where the site records trial, command, daq, timing and events (never waited on).
     """
 
-    def __init__(self, session: zenoh.Session, test_id: str, local, *, watch: LivelinessWatch,
+    def __init__(self, session: zenoh.Session, test_id: str, local: SupervisedSite, *, watch: LivelinessWatch,
                  dt: float, realtime: bool, link_timeout: float = 5.0, recorder=None) -> None:
         self.session = session
         self.dt = float(dt)
@@ -137,8 +139,7 @@ class ActorSite:
         from rths.sites.lab.safety import RecorderWatch
 
         self._recorder_watch = RecorderWatch(recorder) if recorder is not None else None
-        # a controller without internals (or one from outside rths) costs the record nothing
-        self._internals = getattr(getattr(local, "controller", None), "internals", dict)
+        self._internals = local.controller.internals
 
     def close(self) -> None:
         for item in (self._inbox, self._commands):
@@ -386,7 +387,7 @@ class ActorSite:
         if self.recorder is not None:
             self._record(k, realtime, late_s, xd, vd, ad, xm, fm, predicted)
         if local.void:   # a device fault voids the run; the site's own interlocks abort it
-            rep.state = "aborted" if getattr(local, "tripped", False) else "void"
+            rep.state = "aborted" if local.tripped else "void"
             rep.reason = local.void_reason
             return True
         if self._recorder_watch is not None and not (k & 255):   # a lab does not go on unrecorded

@@ -137,12 +137,12 @@ def prepare_controller(defn: TestDefinition, setup, run_dir: Path | None = None,
     from rths.controllers.base import CONTROLLERS
     from rths.identification.siso import IdentifiedModel
     from rths.sites.lab.identification import identify
-    from rths.experiments.vrths import design_controller
+    from rths.controllers.base import design_controller
 
     c = defn.controller
     cls = CONTROLLERS[c.name]
     model, path = None, None
-    if getattr(cls, "needs_model", False) or defn.link.policy == "predicted":
+    if cls.needs_model or defn.link.policy == "predicted":
         if c.model:
             path = defn.path(c.model)
             model = IdentifiedModel.load(path)
@@ -250,9 +250,9 @@ def serve_experimental(defn: TestDefinition, *, listen: list[str], connect: list
                     continue
                 local = supervise(defn, LocalSite(controller, setup))
                 if run_dir is not None:
-                    from rths.sites.distributed.numerical import _open_recorder
+                    from rths.sites.distributed.numerical import open_recorder
 
-                    recorder = _open_recorder(defn, run_dir, "experimental")
+                    recorder = open_recorder(defn, run_dir, "experimental")
                     recorder.log_event("info", "accepted the test: " + "; ".join(
                         f"{k} {v}" for k, v in (("controller", defn.controller.name),
                                                 ("model", model_path)) if v), name="life-cycle")
@@ -335,7 +335,7 @@ def _await_exit(commands: Inbox, decode: Decoder, timeout: float = 10.0) -> None
 def _finish(defn: TestDefinition, actor, report, say) -> int:
     """The final report: what happened, the loop's figures and ``J2_floor`` of the executed trials."""
     from rths.analysis.criteria import nrms
-
+    from rths.sites.lab.can_setup import CanSetup
     from rths.sites.lab.safety import soft_stop
 
     local = actor.local
@@ -350,12 +350,11 @@ def _finish(defn: TestDefinition, actor, report, say) -> int:
     actuators, ramp = soft_stop(local, velocity=defn.safety.rest_velocity_mps, dt=defn.actuator_dt)
     body = {**report.summary(), "state": "finished", "outcome": report.state, "reason": report.reason,
             "J2_floor": floor, "actuators": actuators, "rest": ramp.as_dict(),
-            "interlock": getattr(local, "trip_kind", None),
-            "device_watchdog_ms": getattr(local, "watchdog_ms", 0) if getattr(local, "watchdog_armed", False) else 0}
-    master = getattr(getattr(local, "setup", None), "master", None)
-    if master is not None:   # what the bus did that was not a fault: counted, never silent
+            "interlock": local.trip_kind, "device_watchdog_ms": local.watchdog_ms if local.watchdog_armed else 0}
+    if isinstance(local.setup, CanSetup):   # what the bus did that was not a fault: counted, never silent
+        master = local.setup.master
         body["can"] = {"malformed_frames": master.malformed_frames, "emcy": len(master.emcy)}
-    energy = getattr(local, "energy", None)
+    energy = local.energy
     if energy is not None:
         body["energy"] = {"fired": energy.fired, "fired_at": energy.fired_at, "created_J": energy.energy,
                           "loss_factor": energy.loss_factor}

@@ -24,7 +24,7 @@ from rths.bus.zenoh import Inbox, LivelinessWatch, key, open_session
 from rths.errors import LinkSilentError, UserError
 from rths.sites.loop.hybrid import HybridResult, Lockstep, run_hybrid
 from rths.config.definition import TestDefinition, digest
-from rths.structures.substructure import NumericalSubstructure
+from rths.seams import NumericalSubstructure
 
 __all__ = ["NumericalModel", "build_numerical", "load_ground_motion", "serve_numerical"]
 
@@ -78,8 +78,7 @@ def integrator_spec(defn: TestDefinition, M, C, K) -> tuple[str, dict]:
 
 def build_numerical(defn: TestDefinition) -> NumericalModel:
     """The numerical substructure a test definition describes (``UserError`` if it cannot be built)."""
-    from rths.experiments.vrths import reference_response
-    from rths.structures.benchmark import vrths_case
+    from rths.structures.benchmark import reference_response, vrths_case
     from rths.structures.integrators import make_integrator
     from rths.structures.substructure import IntegratedSubstructure
 
@@ -120,8 +119,6 @@ def check_numerical(defn: TestDefinition) -> tuple[NumericalModel | None, list[s
 
 def criteria(defn: TestDefinition, model: NumericalModel, run: HybridResult) -> dict:
     """The benchmark criteria of a run at the numerical site (``J2_floor`` comes from the lab)."""
-    from rths.experiments.vrths import run_criteria
-
     if model.x_reference is None:
         from rths.analysis.criteria import nrms, peak_error, tracking_delay
 
@@ -131,7 +128,7 @@ def criteria(defn: TestDefinition, model: NumericalModel, run: HybridResult) -> 
         if model.extra_criteria is not None:
             out.update(model.extra_criteria(run))
         return out
-    return run_criteria(run, model.x_reference, run.sensor_error)
+    return run.criteria(model.x_reference, run.sensor_error)
 
 
 class _Commands:
@@ -212,7 +209,7 @@ def serve_numerical(defn: TestDefinition, *, listen: list[str], connect: list[st
                 say({"state": "probed", **probe_link(session, defn.test.name, int(msg.body.get("count", 200)))})
             elif cmd == "start" and model is not None:
                 if run_dir is not None:
-                    recorder = _open_recorder(defn, run_dir, "numerical", model)
+                    recorder = open_recorder(defn, run_dir, "numerical", model)
                 code = _run(defn, model, session, watch, commands, say, recorder, msg.body)
                 _await_exit(commands, watch)
                 break
@@ -244,7 +241,8 @@ def _await_exit(commands: _Commands, watch: LivelinessWatch, timeout: float = 10
             return
 
 
-def _open_recorder(defn, run_dir: Path, site: str, model=None):
+def open_recorder(defn, run_dir: Path, site: str, model=None):
+    """The site's recorder of a test (``run_dir/SITE.mcap``), with the resolved definition as metadata."""
     import os
 
     from rths.sites.recording.recorder import ProcessRecorder, Recorder
@@ -374,7 +372,7 @@ def _predicted_site(defn, shadow, start: dict, n_steps: int):
     from rths.sites.loop.hybrid import Periodic
     from rths.sites.distributed.predicted import PredictedSite
     from rths.sites.loop.timescale import ModelLab
-    from rths.experiments.vrths import design_controller
+    from rths.controllers.base import design_controller
 
     fields = {"num", "den", "delay_s", "specimen", "band_hz", "noise_rms", "dt", "meta"}
     lab_model = IdentifiedModel(**{k: v for k, v in start["model"].items() if k in fields})

@@ -8,7 +8,7 @@ plant) corrected by the mismatch of the newest measurement that has come back (S
 after it was sent (a jitter buffer, :mod:`rths.sites.distributed.actor`), so the delay the model bridges is
 known at every step.
 
-:class:`PredictedSite` is an :class:`~rths.sites.loop.base.ExperimentalSite` wrapped around the
+:class:`PredictedSite` is an :class:`~rths.seams.ExperimentalSite` wrapped around the
 :class:`~rths.sites.distributed.shadow.ShadowSite`, so the numerical site's loop is the one hybrid loop; the
 measurements, which arrive a round trip later, replace the predictions in the record when the run
 ends (:meth:`PredictedSite.measured_record`).
@@ -21,7 +21,7 @@ import time
 
 import numpy as np
 
-from rths.sites.loop.base import NO_DEADLINE
+from rths.seams import NO_DEADLINE
 from rths.sites.distributed.shadow import ShadowSite
 from rths.sites.loop.timescale import ModelLab, SmithPredictor
 

@@ -1,7 +1,7 @@
 """``ShadowSite``: the numerical site's stand-in for an experimental site across a zenoh link.
 
 OpenFresco's *shadow experimental site* (Schellenberg, Mahin & Fenves 2009): to the hybrid loop
-it is an :class:`~rths.sites.loop.base.ExperimentalSite` like any other; underneath, ``set_trial``
+it is an :class:`~rths.seams.ExperimentalSite` like any other; underneath, ``set_trial``
 publishes a TRIAL message and ``get_daq`` waits for the DAQ message of that step from the
 :class:`~rths.sites.distributed.actor.ActorSite` that serves the real one.  The numerical site blocks (it
 never spins): it waits on a queue fed by a zenoh callback, in slices, watching the experimental
@@ -22,7 +22,7 @@ from rths.bus.messages import Daq, Decoder, encode_trial
 from rths.bus.sequence import SequenceChecker
 from rths.bus.zenoh import Inbox, LivelinessWatch, key
 from rths.errors import LinkSilentError
-from rths.sites.loop.base import NO_DEADLINE
+from rths.seams import NO_DEADLINE
 
 __all__ = ["ShadowSite", "Aborted"]
 

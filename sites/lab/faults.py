@@ -52,6 +52,7 @@ import time
 from collections import deque
 from dataclasses import dataclass, field
 
+from rths.emulator.host import DROP_S
 from rths.errors import UserError
 
 __all__ = ["Injection", "parse_injection", "SCENARIOS", "Injector", "DelayedCommand", "inject_at_site",
@@ -66,8 +67,6 @@ SCENARIOS = ("kill:numerical", "kill:experimental", "kill:emulator", "kill:recor
 CUT_S = 1.0
 #: how long ``spike:link`` stalls the link (s)
 SPIKE_S = 0.05
-#: how long ``can:drop`` drops the emulator's TPDOs (s)
-DROP_S = 0.2
 #: frames in a ``can:flood``
 FLOOD_FRAMES = 2000
 #: the command delay ``diverge`` adds (s): about the benchmark plant's own uncompensated delay
@@ -143,7 +142,7 @@ class DelayedCommand:
 
     def __init__(self, inner, steps: int, last=0.0) -> None:
         self.inner = inner
-        self.uses_trial_derivatives = getattr(inner, "uses_trial_derivatives", False)
+        self.uses_trial_derivatives = inner.uses_trial_derivatives
         self.steps = int(steps)
         self._queue: deque = deque([last] * self.steps)
 
@@ -168,8 +167,7 @@ def inject_at_site(actor, body: dict, k: int) -> None:
         return
     if scenario != "diverge":
         return
-    local = actor.local
-    local = getattr(local, "local", local)   # the LocalSite behind the safety supervisor
+    local = actor.local.local   # the LocalSite behind the safety supervisor
     steps = max(1, int(round(DIVERGE_DELAY_S / actor.dt)))
     local.controller = DelayedCommand(local.controller, steps, local.command if local.command is not None else 0.0)
     log.warning("fault injection: the controller's command is delayed %d steps from step %d", steps, k)

@@ -70,7 +70,7 @@ def identify(setup, *, dt: float, signal_kind: str = "blwn", amplitude: float = 
 
     Parameters
     ----------
-    setup : rths.sites.loop.base.ExperimentalSetup
+    setup : rths.seams.ExperimentalSetup
         An emulated setup or a CAN setup (its nodes are then identified through the wire).
     dt : float
         Sample period of the setup.

@@ -43,7 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from rths.analysis.energy import EnergyIndicator
-from rths.sites.loop.base import NO_DEADLINE
+from rths.seams import NO_DEADLINE
 from rths.sites.loop.hybrid import TargetLimits
 
 __all__ = ["SafetySupervisor", "soft_stop", "arm_device_watchdog", "device_watchdog_ms", "RestRamp",
@@ -129,7 +129,7 @@ class RecorderWatch:
 class SafetySupervisor:
     """Site-level interlocks and the online stability indicator in front of a ``LocalSite``.
 
-    An :class:`~rths.sites.loop.base.ExperimentalSite` itself: :class:`~rths.sites.distributed.actor.ActorSite`
+    An :class:`~rths.seams.ExperimentalSite` itself: :class:`~rths.sites.distributed.actor.ActorSite`
     serves it in place of the ``LocalSite`` it wraps.  Once it has tripped, no further target
     reaches the controller and no further step is executed (``get_daq`` returns the last
     measurement); ``void`` is True and :attr:`trip_reason` says why.

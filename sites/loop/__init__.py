@@ -1,6 +1,6 @@
-"""rths.sites.loop: the one hybrid loop, its clocks and the sites that sit behind its seam.
+"""rths.sites.loop: the one hybrid loop, its clocks and the sites that sit behind its seam
+(the seam itself, the ExperimentalSite and ExperimentalSetup protocols, is :mod:`rths.seams`).
 
-``base``        the ExperimentalSite and ExperimentalSetup protocols (the seam of the loop)
 ``hybrid``      ``run_hybrid(numerical, site, clock)``: the one loop; Lockstep and Periodic clocks
 ``local``       LocalSite: a controller and a setup in this process
 ``multirate``   the numerical step spanning several actuator periods (predictor-corrector between)

@@ -63,9 +63,9 @@ class BatchResult:
     wall_s: float = 0.0
 
     def run_criteria(self, r: int) -> dict:
-        """Run ``r``'s criteria as :func:`rths.experiments.vrths.run_criteria` gives them (None for every
+        """Run ``r``'s criteria as :meth:`rths.sites.loop.hybrid.HybridResult.criteria` gives them (None for every
         criterion of a void run; its peak force, ``void`` and ``void_reason``)."""
-        from rths.experiments.vrths import CRITERIA
+        from rths.analysis.criteria import CRITERIA
 
         crit = dict.fromkeys(CRITERIA)
         if not self.void[r]:

@@ -1,8 +1,8 @@
 """The hybrid loop: one loop for every placement of the sites and every clock.
 
 ``run_hybrid(numerical, site, clock)`` runs a real-time hybrid simulation: the numerical
-substructure (:mod:`rths.structures.substructure`) computes where the interface must go, the
-experimental site (:mod:`rths.sites.loop.base`: in this process, behind the CAN wire, or across a zenoh
+substructure (:class:`rths.seams.NumericalSubstructure`) computes where the interface must go, the
+experimental site (:mod:`rths.seams`: in this process, behind the CAN wire, or across a zenoh
 link) makes the actuators go there, and the measured force goes back into the next step.  The same
 loop runs the benchmark, tracking tests (a prescribed trajectory in place of the structure),
 identification excitations and real-time CAN cycles.
@@ -42,9 +42,9 @@ from typing import Callable
 
 import numpy as np
 
+from rths.analysis.criteria import CRITERIA, evaluate
 from rths.errors import RthsError
-from rths.sites.loop.base import NO_DEADLINE, ExperimentalSite
-from rths.structures.substructure import NumericalSubstructure
+from rths.seams import NO_DEADLINE, ExperimentalSite, NumericalSubstructure
 
 __all__ = ["run_hybrid", "HybridResult", "RTHSResult", "Lockstep", "Periodic", "TargetLimits", "StepSeries",
            "LoopTiming", "UNSTABLE_DISPLACEMENT"]
@@ -332,6 +332,23 @@ class HybridResult:
     def sensor_error(self) -> np.ndarray | None:
         """Measured minus true displacement (noise plus quantisation), where the truth is known."""
         return None if self.true_x is None else self.xm - self.true_x
+
+    def criteria(self, x_reference: np.ndarray, sensor_error: np.ndarray | None = None) -> dict:
+        """The benchmark's criteria of this run against the reference response, its peak force,
+        and ``void`` (with ``void_reason``); None for every criterion of a void run.
+
+        ``sensor_error`` (measured minus true displacement, or an ideal actuator's through the same
+        measurement chain) gives ``J2_floor``; ``J2_true`` where the truth was recorded.
+        """
+        crit: dict = dict.fromkeys(CRITERIA)
+        if not self.void:
+            crit.update(evaluate(self.dt, self.xd, self.xm, self.x_hybrid, x_reference[: self.steps],
+                                 sensor_error=sensor_error, true_x=self.true_x))
+        peak_f = float(np.max(np.abs(self.true_f if self.true_f is not None else self.fm))) if self.steps else 0.0
+        crit.update(peak_force_N=peak_f, void=self.void)
+        if self.void:
+            crit["void_reason"] = self.void_reason
+        return crit
 
 
 #: the name the lockstep runner used; the record is the same

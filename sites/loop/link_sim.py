@@ -1,7 +1,7 @@
 """A distributed hybrid test over a modelled link, simulated in process with a simulated clock.
 
 The numerical and the experimental site exchange targets and measurements through two
-:class:`rths.sites.distributed.wan.LinkChannel` models (the same delay distributions the WAN relay imposes
+:class:`rths.bus.link_model.LinkChannel` models (the same delay distributions the WAN relay imposes
 on real sockets, here applied to the messages' timestamps), so a whole test over a 150 ms link
 runs deterministically, as fast as the machine allows.  One function per time-scale policy:
 
@@ -29,11 +29,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from rths.bus.link_model import LinkChannel, WanProfile
 from rths.analysis.criteria import evaluate
 from rths.analysis.stability import link_stats
 from rths.sites.loop.hybrid import UNSTABLE_DISPLACEMENT
 from rths.sites.loop.timescale import ContinuousTimeAdvance, DelayEstimator, JitterBuffer, RealTimeTargets, SmithPredictor
-from rths.sites.distributed.wan import LinkChannel, WanProfile
 
 __all__ = ["LinkSimResult", "probe_round_trip", "simulate_realtime", "simulate_predicted", "simulate_continuous",
            "continuous_pace"]

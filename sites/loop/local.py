@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from rths.controllers.base import Controller
-from rths.sites.loop.base import NO_DEADLINE, ExperimentalSetup
+from rths.seams import NO_DEADLINE, ExperimentalSetup
 
 __all__ = ["LocalSite"]
 
@@ -29,7 +29,7 @@ class LocalSite:
     ----------
     controller : rths.controllers.base.Controller
         Reset with the site.
-    setup : rths.sites.loop.base.ExperimentalSetup
+    setup : rths.seams.ExperimentalSetup
         An emulated setup or a CAN setup.
     """
 

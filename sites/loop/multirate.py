@@ -107,7 +107,7 @@ def run_multirate(numerical, setup, controller, ratio: int, *, order: int = 2,
 
     Parameters
     ----------
-    numerical : rths.structures.substructure.NumericalSubstructure
+    numerical : rths.seams.NumericalSubstructure
         At the slow step ``h = ratio * setup.dt`` (e.g. an ``IntegratedSubstructure``).
     setup : experimental setup
         ``reset()``, ``xm, fm = step(ctrl)``, ``dt``, ``void``, ``void_reason`` (optional

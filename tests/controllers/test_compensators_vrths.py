@@ -70,7 +70,7 @@ def _impulse_response(ctrl, n=16384):
 
 
 def _design(name, model):
-    from rths.experiments.vrths import design_controller
+    from rths.controllers.base import design_controller
 
     options = {"numerical_mass": 1000.0 - 29.13} if name == "efc" else {}
     return design_controller(name, DT, model=model, options=options)

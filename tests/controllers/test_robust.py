@@ -47,7 +47,8 @@ def test_prediction_matches_the_real_loop():
     """Fixed model-based-fffb on a perturbed plant: predicted J2_true vs the benchmark run's."""
     from rths.sites.lab.identification import identify_benchmark_plant
     from rths.emulator import perturbed_set
-    from rths.experiments.vrths import design_controller, run_case
+    from rths.controllers.base import design_controller
+    from rths.experiments.vrths import run_case
     from rths.structures.ground_motion import GroundMotion, elcentro
 
     gm = elcentro().scaled(0.4)

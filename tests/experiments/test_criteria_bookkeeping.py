@@ -70,7 +70,7 @@ def model():
 
 
 def test_known_noise_through_the_loop(record, model):
-    from rths.experiments.vrths import design_controller
+    from rths.controllers.base import design_controller
 
     n = int(round(record.duration / DT)) + 1
     e = RMS * np.random.default_rng(17).standard_normal(n)

@@ -10,7 +10,7 @@ import pytest
 
 import rths.experiments.mr_damper as mr
 from rths.errors import UserError
-from rths.sites.loop.base import ExperimentalSite
+from rths.seams import ExperimentalSite
 from rths.structures.ground_motion import GroundMotion, elcentro
 
 DT = 1 / mr.RATE_HZ

@@ -33,7 +33,8 @@ from rths.structures.ground_motion import elcentro
 from rths.structures.integrators import make_integrator
 from rths.structures.opensees import (OpenSeesAnalysisError, OpenSeesSubstructure,
                                       opensees_integrator, opensees_substructure)
-from rths.structures.substructure import IntegratedSubstructure, NumericalSubstructure
+from rths.seams import NumericalSubstructure
+from rths.structures.substructure import IntegratedSubstructure
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 CASE1 = EXAMPLES / "opensees_case1.py"
@@ -329,7 +330,7 @@ def _pi_lead_run(numerical, params=None, seed=0):
 def _criteria(run, ag):
     from rths.analysis.criteria import evaluate
     from rths.emulator import BENCHMARK_PARAMS
-    from rths.experiments.vrths import reference_response
+    from rths.structures.benchmark import reference_response
 
     x_ref = reference_response(vrths_case(1), BENCHMARK_PARAMS, ag, DT)[:run.steps]
     return evaluate(DT, run.xd, run.xm, run.x_hybrid, x_ref, sensor_error=run.sensor_error)

@@ -15,7 +15,8 @@ import pytest
 from scipy import stats
 
 from rths.errors import UserError
-from rths.sites.distributed.wan import LinkChannel, TcpRelay, UdpRelay, WanProfile, WanSpike
+from rths.bus.link_model import LinkChannel, WanProfile, WanSpike
+from rths.sites.distributed.wan import TcpRelay, UdpRelay
 
 MSG = struct.Struct("<qq")  # sequence number, send time (ns, CLOCK_MONOTONIC: shared by local processes)
 NORMAL = WanProfile(delay_ms=20.0, jitter_ms=2.0, seed=1)

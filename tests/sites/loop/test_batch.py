@@ -24,7 +24,8 @@ from rths.analysis.criteria import evaluate
 from rths.controllers.base import CONTROLLERS, Controller, available
 from rths.emulator import BENCHMARK_PARAMS, perturbed_set
 from rths.emulator.sensors import DISPLACEMENT_M_PER_V, FORCE_N_PER_V, BandLimitedNoise, Converter
-from rths.experiments.vrths import design_controller, run_case
+from rths.controllers.base import design_controller
+from rths.experiments.vrths import run_case
 from rths.experiments.vrths_batch import BenchmarkRun, run_benchmark_batch
 from rths.structures.ground_motion import GroundMotion, elcentro
 
@@ -153,7 +154,7 @@ def test_batched_substructure_equals_integrated_substructure(scheme):
 
 
 def test_batched_reference_equals_exact_response(record):
-    from rths.experiments.vrths import reference_response
+    from rths.structures.benchmark import reference_response
     from rths.structures.batch import BatchGroundMotion, BatchReference
     from rths.structures.benchmark import vrths_case
 

@@ -16,8 +16,8 @@ from rths.sites.loop.link_sim import continuous_pace, probe_round_trip, simulate
 from rths.sites.loop.hybrid import run_hybrid
 from rths.sites.loop.local import LocalSite
 from rths.sites.loop.timescale import ModelLab
-from rths.experiments.vrths import reference_response
-from rths.sites.distributed.wan import WanProfile
+from rths.structures.benchmark import reference_response
+from rths.bus.link_model import WanProfile
 from rths.structures.benchmark import vrths_case
 from rths.structures.ground_motion import elcentro
 from rths.structures.integrators import make_integrator

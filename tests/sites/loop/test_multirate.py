@@ -14,7 +14,7 @@ from rths.analysis.criteria import evaluate
 from rths.sites.loop.hybrid import run_hybrid
 from rths.sites.loop.local import LocalSite
 from rths.sites.loop.multirate import run_multirate
-from rths.experiments.vrths import reference_response
+from rths.structures.benchmark import reference_response
 from rths.structures.benchmark import vrths_case
 from rths.structures.ground_motion import elcentro
 from rths.structures.integrators import make_integrator
