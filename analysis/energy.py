@@ -193,7 +193,8 @@ class EnergyIndicator:
     Call :meth:`update` once per sample with the trial and the measurements of that sample; it
     returns the indicator itself, whose :attr:`fired` turns (and stays) True when the interface's
     loss factor over the last ``window`` seconds exceeds ``threshold`` while the window's created
-    energy exceeds ``min_energy`` (checked from the moment the first window is full).  The loop then aborts the test with :attr:`reason`.  The cost
+    energy exceeds ``min_energy`` (checked from the moment the first window is full).
+    The loop then aborts the test with :attr:`reason`.  The cost
     is a few float operations per sample (see ``bench/energy_indicator.py``).
 
     Parameters
@@ -260,7 +261,7 @@ class EnergyIndicator:
         self.fired_at: int | None = None
         self.reason: str | None = None
 
-    def update(self, k: int, xd, xm, fm) -> "EnergyIndicator":
+    def update(self, k: int, xd, xm, fm) -> EnergyIndicator:
         """Take sample ``k``: desired and measured displacement (m), measured force (N).
 
         Returns
@@ -280,7 +281,7 @@ class EnergyIndicator:
         self._pxd, self._pxm, self._pf = xd, xm, fm
         return self._accumulate(k, d_num, d_spec, d_spec if d_spec >= 0.0 else -d_spec)
 
-    def _first_or_bad(self, k: int, xd, xm, fm) -> "EnergyIndicator":
+    def _first_or_bad(self, k: int, xd, xm, fm) -> EnergyIndicator:
         if self._k is not None:
             raise ValueError(f"step {k} after step {self._k}: update() takes the steps in increasing order "
                              "(reset() before a new run)")
@@ -291,7 +292,7 @@ class EnergyIndicator:
             self._pxd, self._pxm, self._pf = (np.array(a, dtype=float).reshape(self.n_actuators) for a in (xd, xm, fm))
         return self
 
-    def _update_many(self, k: int, xd, xm, fm) -> "EnergyIndicator":
+    def _update_many(self, k: int, xd, xm, fm) -> EnergyIndicator:
         xd, xm, fm = (np.array(a, dtype=float).reshape(self.n_actuators) for a in (xd, xm, fm))
         f_avg = 0.5 * (fm + self._pf)
         d_num = float(f_avg @ (self._pxd - xd))
@@ -299,7 +300,7 @@ class EnergyIndicator:
         self._pxd, self._pxm, self._pf = xd, xm, fm
         return self._accumulate(k, d_num, float(spec.sum()), float(np.abs(spec).sum()))
 
-    def _accumulate(self, k: int, d_num: float, d_spec: float, d_work: float) -> "EnergyIndicator":
+    def _accumulate(self, k: int, d_num: float, d_spec: float, d_work: float) -> EnergyIndicator:
         created = d_num + d_spec
         self.energy_numerical += d_num
         self.energy_specimen += d_spec

@@ -146,7 +146,7 @@ def read_site(path) -> SiteRecording:
                     try:
                         for inner in breakup_chunk(r, validate_crc=True):
                             take(inner)
-                    except Exception as exc:  # a corrupt chunk: skip it, keep the others
+                    except Exception as exc:  # noqa: BLE001 - a corrupt chunk: skip it, keep the others
                         bad += 1
                         rec.notes.append(f"chunk at byte {last_good} unreadable ({exc}); skipped")
                         continue
@@ -160,7 +160,7 @@ def read_site(path) -> SiteRecording:
                 else:
                     take(r)
                 last_good = f.tell()
-        except Exception as exc:  # truncated: the records up to the last complete one are kept
+        except Exception as exc:  # noqa: BLE001 - truncated: the records up to the last complete one are kept
             rec.complete = False   # even past the footer: a file cut in its closing magic is not whole
             rec.notes.append(f"no footer: the file ends inside a record after byte {last_good} of {size} "
                              f"({type(exc).__name__}); {rec.chunks} complete chunks recovered, "
@@ -457,7 +457,7 @@ def criteria_from_recording(rec: Recording | str | Path, *, numerical: str | Non
     void, reason = _outcome(rec)
     structural = a["x_reference"] is not None
     if void:
-        crit = {k: None for k in ("J1", "J2", "J3", "J4", "J5", "J6", "J7", "J8", "J9", "J2_floor")}
+        crit = dict.fromkeys(("J1", "J2", "J3", "J4", "J5", "J6", "J7", "J8", "J9", "J2_floor"))
     elif not structural:   # a tracking test, or no reference recorded: the tracking criteria only
         if np.isnan(a["xm"]).any():
             raise ValueError(f"the experimental site's daq misses {int(np.isnan(a['xm']).sum())} of the "

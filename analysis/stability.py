@@ -45,8 +45,8 @@ References
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 from scipy import optimize
@@ -129,8 +129,8 @@ def _controller_parts(controller):
 
 def _plant_responses(plant):
     """``(G_x, G_f)``: command to displacement and to force, vectorised over ``s``."""
-    from rths.identification.siso import IdentifiedModel
     from rths.emulator.transfer_system import LinearTransferSystem, ServoHydraulicParams
+    from rths.identification.siso import IdentifiedModel
 
     if isinstance(plant, IdentifiedModel):
         if not plant.specimen:
@@ -435,8 +435,10 @@ def discrete_critical_delay(case: int, controller: str = "pi-lead", *, dt: float
             line = control.ss([], [], [], [[1.0]], dt, inputs="x1", outputs="late", name="line")
         else:
             A = np.eye(d, k=-1)
-            B = np.zeros((d, 1)); B[0, 0] = 1.0
-            Cm = np.zeros((1, d)); Cm[0, -1] = 1.0
+            B = np.zeros((d, 1))
+            B[0, 0] = 1.0
+            Cm = np.zeros((1, d))
+            Cm[0, -1] = 1.0
             line = control.ss(A, B, Cm, [[0.0]], dt, inputs="x1", outputs="late", name="line")
         loop = control.interconnect([structure, plant, line, *ctrl], inputs=["ag0", "ag1"],
                                     outputs=["x1", "x2", "x3"], dt=dt)

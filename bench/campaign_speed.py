@@ -69,8 +69,8 @@ def forced_response_per_run(record, model, dt, repeats: int = 3) -> dict:
     """Seconds of one ``forced_response`` of the fixed fffb loop (case 1), and its check against
     the lockstep loop with the same design, noise and quantisation off."""
     from rths.analysis import lti
-    from rths.emulator import BENCHMARK_PARAMS
     from rths.controllers.base import design_controller
+    from rths.emulator import BENCHMARK_PARAMS
     from rths.experiments.vrths import run_case
     from rths.structures.benchmark import vrths_case
 
@@ -115,8 +115,8 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=str(HERE / "results" / "campaign_speed.json"))
     args = ap.parse_args(argv)
 
-    from rths.emulator import BENCHMARK_PARAMS, perturbed_set
     from rths.controllers.base import design_controller
+    from rths.emulator import BENCHMARK_PARAMS, perturbed_set
     from rths.experiments.vrths import identify_nominal, run_case
     from rths.experiments.vrths_batch import BenchmarkRun, run_benchmark_batch
     from rths.structures.ground_motion import elcentro, load_record

@@ -79,8 +79,8 @@ def case_options(name, case, dt):
 
 def run_controller(name, records, cases, n_perturbed, model, seed, scale, bar=None, options=None):
     """All runs of one controller: {record: {case: {"nominal": crit, "perturbed": [crit]}}}."""
-    from rths.emulator import BENCHMARK_PARAMS, perturbed_set
     from rths.controllers.base import design_controller
+    from rths.emulator import BENCHMARK_PARAMS, perturbed_set
     from rths.experiments.vrths import run_case
 
     dt = 1.0 / 4096
@@ -93,7 +93,7 @@ def run_controller(name, records, cases, n_perturbed, model, seed, scale, bar=No
             if key not in designs:  # one design unless the test definition differs by case
                 designs[key] = design_controller(name, dt, model=model, options=opts)
             designs[case] = designs[key]
-    except Exception as exc:  # a controller that cannot be built is reported, not fatal
+    except Exception as exc:  # noqa: BLE001 - a controller that cannot be built is reported, not fatal
         return {"error": f"design failed: {type(exc).__name__}: {exc}"}
     plants = perturbed_set(BENCHMARK_PARAMS, n_perturbed, seed) if n_perturbed else []
     out = {}
@@ -107,8 +107,8 @@ def run_controller(name, records, cases, n_perturbed, model, seed, scale, bar=No
             for params, run_seed in runs:
                 try:
                     res = run_case(case, ctrl, scaled, params=params, seed=run_seed)
-                    crit = {k: v for k, v in res.criteria.items()}
-                except Exception as exc:
+                    crit = dict(res.criteria.items())
+                except Exception as exc:  # noqa: BLE001 - any failure here is reported, not raised
                     crit = {"void": True, "void_reason": f"error: {type(exc).__name__}: {exc}"}
                 crits.append(crit)
                 if bar is not None:
@@ -301,9 +301,9 @@ def stroke_figure(record, rname: str, case: int, model, path, scale: float = 0.4
     the response (a lead adds damping to it) may stay inside the stroke.
     """
     from rths.analysis.plots import _figure, save_figure
-    from rths.sites.lab.tracking import trajectory
     from rths.controllers.base import design_controller
     from rths.experiments.vrths import run_case
+    from rths.sites.lab.tracking import trajectory
 
     dt = 1.0 / 4096
     scaled = record.scaled(scale)

@@ -18,8 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rths.emulator import (BENCHMARK_PARAMS, PHYSICAL_ACTUATOR, LinearTransferSystem,
-                           PhysicalTransferSystem, benchmark_setup)
+from rths.emulator import BENCHMARK_PARAMS, PHYSICAL_ACTUATOR, LinearTransferSystem, PhysicalTransferSystem, benchmark_setup
 
 DT = 1 / 4096
 

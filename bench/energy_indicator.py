@@ -28,12 +28,17 @@ from pathlib import Path
 
 import numpy as np
 
-from rths.analysis.energy import (DEFAULT_MIN_ENERGY, DEFAULT_THRESHOLD, DEFAULT_WINDOW, EnergyIndicator,
-                                  critical_loss_factor, interface_energy)
-from rths.emulator import BENCHMARK_PARAMS
+from rths.analysis.energy import (
+    DEFAULT_MIN_ENERGY,
+    DEFAULT_THRESHOLD,
+    DEFAULT_WINDOW,
+    EnergyIndicator,
+    critical_loss_factor,
+    interface_energy,
+)
 from rths.controllers.base import design_controller
-from rths.experiments.vrths import identify_nominal
-from rths.experiments.vrths import run_case
+from rths.emulator import BENCHMARK_PARAMS
+from rths.experiments.vrths import identify_nominal, run_case
 from rths.structures.benchmark import vrths_case
 from rths.structures.ground_motion import elcentro, read_csv
 
@@ -83,7 +88,7 @@ def cost_us(n: int = 50_000, repeats: int = 10) -> dict:
                   (1190.0 * np.sin(w * (t - 0.02))).tolist()))
 
     class Empty:
-        def update(self, k, xd, xm, fm):
+        def update(self, k, xd, xm, fm):  # noqa: ARG002 - the interface's signature
             return self
 
     objects = {"empty_call": Empty(), "update": EnergyIndicator(DT, threshold=10.0)}
@@ -135,9 +140,9 @@ def main() -> None:
                          "max_loss_factor": float(eta[full].max()) if full.any() else None,
                          "critical_loss_factor": crit, "created_energy_J": ind.energy}
                 results["runs"].append(entry)
-                print(f"{rname:<20} {case:>4} {cname:<17} {'%.3f' % void_s if void_s is not None else '-':>9} "
-                      f"{'%.3f' % fired_s if fired_s is not None else '-':>10} "
-                      f"{'%.3f' % lead if lead is not None else '-':>7} "
+                print(f"{rname:<20} {case:>4} {cname:<17} {f'{void_s:.3f}' if void_s is not None else '-':>9} "
+                      f"{f'{fired_s:.3f}' if fired_s is not None else '-':>10} "
+                      f"{f'{lead:.3f}' if lead is not None else '-':>7} "
                       f"{'%.2f' % (x_fire * 1e3) if x_fire is not None else '-':>15} "
                       f"{entry['max_loss_factor'] or 0:>7.3f} {crit:>8.3f}", flush=True)
                 if rname == "elcentro-builtin" and case == 1 and cname in ("none", "pi-lead"):

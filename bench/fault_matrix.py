@@ -96,7 +96,7 @@ def markdown(rows: list[dict]) -> str:
         rec = r.get("recorded") or {}
 
         def steps(site):
-            v = rec.get(site)
+            v = rec.get(site)  # noqa: B023 - called within this iteration
             return "-" if not v else str(v.get("daq_steps", "?")) + ("" if v.get("complete", True) else " (recovered)")
 
         det = r.get("detection_s")

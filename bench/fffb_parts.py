@@ -94,7 +94,7 @@ def summary_of_campaign(path: Path, label: str | None = None) -> dict:
     entry = data[label] if label else next(iter(data.values()))
     nom, pert, void = [], [], 0
     for rname in RECORDS:
-        for case, runs in entry["runs"][rname].items():
+        for runs in entry["runs"][rname].values():
             rows = [runs["nominal"]] + runs["perturbed"]
             void += sum(bool(r.get("void")) for r in rows)
             nom += [runs["nominal"]] if not runs["nominal"].get("void") else []
@@ -139,11 +139,11 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=str(RESULTS))
     args = ap.parse_args(argv)
 
-    from rths.identification.siso import IdentifiedModel
     from rths.controllers.model_based import ModelBasedFFFB
     from rths.controllers.robust import physical_parameters, robust_lqg_design
     from rths.emulator import BENCHMARK_PARAMS, perturbed_set
     from rths.experiments.vrths import run_case
+    from rths.identification.siso import IdentifiedModel
     from rths.structures.ground_motion import load_record
 
     t0 = time.perf_counter()

@@ -51,7 +51,7 @@ def main() -> None:
     for name in INTEGRATORS:
         it = make_integrator(name, M, C, K, DT)
         it.reset()
-        results[name] = round(per_call_us(lambda: it.step(p, r), number), 3)
+        results[name] = round(per_call_us(lambda: it.step(p, r), number), 3)  # noqa: B023 - called within this iteration
         print(f"{name:18s} {results[name]:6.2f} us/step   state {it.transition_matrix.shape}")
     out = {"dt_s": DT, "ndof": 3, "us_per_step": results, "number": number,
            "python": platform.python_version(), "numpy": np.__version__,

@@ -36,21 +36,26 @@ from pathlib import Path
 import numpy as np
 
 from rths.analysis.criteria import evaluate
-from rths.analysis.stability import (critical_delay, discrete_critical_delay, partition_margin, recommend_policy,
-                                     sampled_lab, smith_loop, vrths_margin)
+from rths.analysis.stability import (
+    critical_delay,
+    discrete_critical_delay,
+    partition_margin,
+    recommend_policy,
+    sampled_lab,
+    smith_loop,
+    vrths_margin,
+)
+from rths.bus.link_model import WanProfile
+from rths.controllers.base import design_controller
 from rths.emulator import BENCHMARK_PARAMS
 from rths.emulator.setup import benchmark_setup
 from rths.emulator.transfer_system import LinearTransferSystem
-from rths.sites.loop.link_sim import (continuous_pace, probe_round_trip, simulate_continuous, simulate_predicted,
-                                 simulate_realtime)
+from rths.experiments.vrths import identify_nominal
 from rths.sites.loop.hybrid import run_hybrid
+from rths.sites.loop.link_sim import continuous_pace, probe_round_trip, simulate_continuous, simulate_predicted, simulate_realtime
 from rths.sites.loop.local import LocalSite
 from rths.sites.loop.timescale import ModelLab, ModelPlant
-from rths.controllers.base import design_controller
-from rths.structures.benchmark import reference_response
-from rths.experiments.vrths import identify_nominal
-from rths.bus.link_model import WanProfile
-from rths.structures.benchmark import vrths_case
+from rths.structures.benchmark import reference_response, vrths_case
 from rths.structures.ground_motion import read_csv
 from rths.structures.integrators import make_integrator
 from rths.structures.substructure import IntegratedSubstructure
@@ -77,7 +82,7 @@ def _minus(crit, base, keys):
     return {k: None if crit[k] is None or base[k] is None else round(crit[k] - base[k], 3) for k in keys}
 
 
-def margins_table(model, ctrl) -> dict:
+def margins_table(model, ctrl) -> dict:  # noqa: ARG001 - the caller's signature
     """Critical round-trip link delay (ms) of every case for each lab model."""
     out = {}
     fffb_lab = sampled_lab(copy.deepcopy(ctrl), LinearTransferSystem(BENCHMARK_PARAMS, DT))

@@ -64,7 +64,8 @@ def run_once(test: Path, tmp: Path, label: str, flags: list[str], i: int) -> dic
             "round_trip_p99_ms": (link.get("round_trip") or {}).get("p99_ms"),
             "criteria": {k: crit.get(k) for k in CRITERIA} if crit and crit.get("J2") is not None else None,
             "late_targets_percent": 100.0 * (loop.get("predicted_steps") or 0) / max(1, steps),
-            "held_steps": loop.get("held_steps"), "missed_cycles_percent": 100.0 * (loop.get("missed_cycles") or 0) / max(1, steps),
+            "held_steps": loop.get("held_steps"),
+                "missed_cycles_percent": 100.0 * (loop.get("missed_cycles") or 0) / max(1, steps),
             "playout_ms": late.get("playout_ms"), "smith_model_error": loop.get("smith_model_error")}
 
 

@@ -40,8 +40,8 @@ from pathlib import Path
 
 import numpy as np
 
-from rths.experiments.mr_damper_plots import plot_all
 from rths.experiments import mr_damper as mr
+from rths.experiments.mr_damper_plots import plot_all
 
 HERE = Path(__file__).resolve().parent
 DEFAULT_DIR = Path("/work/shared/data/vrths-benchmark")
@@ -153,7 +153,7 @@ def main(argv=None) -> int:
     histories = {}
     t0 = time.perf_counter()
 
-    def progress(name, strategy, metrics):
+    def progress(name, strategy, metrics):  # noqa: ARG001 - the caller's signature
         print(f"  {name} {strategy} done ({time.perf_counter() - t0:.0f} s)", file=sys.stderr, flush=True)
 
     result = mr.run_mr_damper_benchmark(records, scale=args.scale, record_dir=args.record_dir,

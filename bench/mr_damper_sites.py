@@ -28,8 +28,8 @@ import time
 from pathlib import Path
 
 import numpy as np
+from mr_damper import DEFAULT_DIR, benchmark_records  # bench/mr_damper.py, beside this script
 
-from mr_damper import DEFAULT_DIR, benchmark_records   # bench/mr_damper.py, beside this script
 from rths.experiments import mr_damper as mr
 
 HERE = Path(__file__).resolve().parent

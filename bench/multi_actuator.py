@@ -32,9 +32,8 @@ from pathlib import Path
 
 import numpy as np
 
+from rths.experiments.multi_actuator import MultiActuatorTest, format_table, run_can_check, run_multi_actuator_benchmark
 from rths.experiments.multi_actuator_plots import save_all
-from rths.experiments.multi_actuator import (MultiActuatorTest, format_table, run_can_check,
-                                                   run_multi_actuator_benchmark)
 
 RESULTS = Path(__file__).resolve().parent / "results"
 

@@ -172,7 +172,7 @@ def load_update_costs(n: int) -> dict:
         paths[label] = np.array(x)
         build(parameter)
         it = iter(np.tile(forces, 6).tolist())
-        out[label] = round(per_call_us(lambda: update(next(it)), n), 3)
+        out[label] = round(per_call_us(lambda: update(next(it)), n), 3)  # noqa: B023 - called within this iteration
     a, b = paths.values()
     out["same_response"] = bool(np.max(np.abs(a - b)) <= 1e-12 * np.max(np.abs(a)))
     with _quiet():
@@ -245,7 +245,7 @@ def growing_models(tmp: Path, steps: int, quick: bool) -> dict:
                     ndof = sum(len([d for d in ops.nodeDOFs(nd) if d >= 0]) for nd in ops.getNodeTags())
                 row = {"size": size, "dofs": ndof, **stats(us)}
                 rows.append(row)
-                print(f"  {kind:15s} {variant:18s} {str(size):>6s} {ndof:5d} DOFs  step p50 "
+                print(f"  {kind:15s} {variant:18s} {size!s:>6s} {ndof:5d} DOFs  step p50 "
                       f"{row['p50']:8.1f} us  p99 {row['p99']:8.1f} us  "
                       f"{'within' if row['p50'] <= BUDGET_US else 'over'} {BUDGET_US:.0f} us")
                 if row["p50"] > 20 * BUDGET_US:

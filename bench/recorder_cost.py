@@ -303,7 +303,8 @@ def main(argv=None) -> int:
               file=sys.stderr, flush=True)
     out = {"machine": platform.node(), "cpus": os.cpu_count(), "load_avg_at_start": os.getloadavg(),
            "date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-           "messages_per_step": 4, "rate_hz": args.rate, "switch_interval_s": args.switch_interval, "rounds": args.rounds, "segment_s": args.segment}
+           "messages_per_step": 4, "rate_hz": args.rate, "switch_interval_s": args.switch_interval,
+               "rounds": args.rounds, "segment_s": args.segment}
     with tempfile.TemporaryDirectory(prefix="rths-recorder-bench-") as tmp:
         print(f"design comparison at {args.rate:.0f} Hz ...", file=sys.stderr, flush=True)
         out["designs"] = compare(designs, args.rate, args.rounds, args.segment, Path(tmp))

@@ -239,7 +239,8 @@ def main(argv=None) -> int:
                        for i in injections],
             "faults_injected_without_error": None if not injections else all(
                 i.get("error") is None and i.get("injected_at_s") is not None for i in injections),
-            "rate_hz": args.rate, "actuator_rate_hz": args.actuator_rate, "setup": args.setup, "spike_ms": args.spike_ms, "policy": summary["loop"].get("policy"),
+            "rate_hz": args.rate, "actuator_rate_hz": args.actuator_rate, "setup": args.setup,
+                "spike_ms": args.spike_ms, "policy": summary["loop"].get("policy"),
             "slowdown": summary["loop"].get("slowdown"),
             "can": summary.get("can"), "late_data": summary["loop"].get("late_data"),
             "missed_cycles": summary["loop"].get("missed_cycles"), "criteria": summary["criteria"],

@@ -175,7 +175,7 @@ class CanBus(can.BusABC):
             timeout = 0.0
         try:
             msg = _udp_utils.unpack_message(data, replace={"timestamp": timestamp}, check=True)
-        except Exception as exc:  # noqa: BLE001 - as python-can's own udp_multicast does
+        except Exception as exc:
             raise can.CanOperationError("could not unpack received message") from exc
         msg.channel = self.url.url
         return msg
@@ -251,7 +251,7 @@ class BusRecorder:
             self.notifier = None
             self.bus.shutdown()
 
-    def __enter__(self) -> "BusRecorder":
+    def __enter__(self) -> BusRecorder:
         return self
 
     def __exit__(self, *exc) -> None:

@@ -26,15 +26,36 @@ from __future__ import annotations
 import logging
 import struct
 import time
-from typing import Any, Literal, Sequence
+from collections.abc import Sequence
+from typing import Any, Literal
 
 import can
 import canopen
 
 from rths.bus.canopen_proto import (
-    ACCELERATION_UNIT, CW_D, CW_H, CW_M, CW_R, DEVICE_PROFILE, EMCY_BASE, EMCY_CODES, FORCE_UNIT, HEARTBEAT_BASE,
-    POSITION_UNIT, RPDO_BASE, SYNC_ID, TPDO_BASE, DeviceState, Emcy, NmtState, Obj,
-    PdoCodec, check_node_id, eds_path, encode_sync, status_state,
+    ACCELERATION_UNIT,
+    CW_D,
+    CW_H,
+    CW_M,
+    CW_R,
+    DEVICE_PROFILE,
+    EMCY_BASE,
+    EMCY_CODES,
+    FORCE_UNIT,
+    HEARTBEAT_BASE,
+    POSITION_UNIT,
+    RPDO_BASE,
+    SYNC_ID,
+    TPDO_BASE,
+    DeviceState,
+    Emcy,
+    NmtState,
+    Obj,
+    PdoCodec,
+    check_node_id,
+    eds_path,
+    encode_sync,
+    status_state,
 )
 from rths.bus.sequence import AHEAD, CURRENT, SequenceChecker
 from rths.errors import LinkSilentError, ProtocolError
@@ -187,7 +208,7 @@ class CanMaster:
                 self.network.unsubscribe(EMCY_BASE + nid, self._on_emcy)
         self._phase = phase
 
-    def _on_heartbeat(self, can_id: int, data: bytearray, timestamp: float) -> None:
+    def _on_heartbeat(self, can_id: int, data: bytearray, timestamp: float) -> None:  # noqa: ARG002 - the interface's signature
         nid = can_id - HEARTBEAT_BASE
         if len(data) != 1:  # not a heartbeat: it must not keep a silent node alive, nor crash us
             self._malformed(can_id, data)
@@ -195,7 +216,7 @@ class CanMaster:
         self.last_heartbeat[nid] = time.monotonic()
         self.heartbeat_state[nid] = data[0] & 0x7F
 
-    def _on_emcy(self, can_id: int, data: bytearray, timestamp: float) -> None:
+    def _on_emcy(self, can_id: int, data: bytearray, timestamp: float) -> None:  # noqa: ARG002 - the interface's signature
         nid = can_id - EMCY_BASE
         try:
             emcy = Emcy.decode(bytes(data))
@@ -477,7 +498,8 @@ class CanMaster:
                 return
             state = data[0] & 0x7F
             if state in (NmtState.BOOTUP, NmtState.STOPPED) and self.k:
-                raise LinkSilentError(f"node {cob - HEARTBEAT_BASE} left OPERATIONAL (heartbeat state {NmtState(state).name}): it rebooted or shut down")
+                raise LinkSilentError(f"node {cob - HEARTBEAT_BASE} left OPERATIONAL (heartbeat state "
+                                      f"{NmtState(state).name}): it rebooted or shut down")
         elif EMCY_BASE < cob <= EMCY_BASE + 127:
             self._on_emcy(cob, data, 0.0)
 

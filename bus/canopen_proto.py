@@ -19,10 +19,11 @@ CiA 306, "Electronic data sheet specification for CANopen".
 from __future__ import annotations
 
 import struct
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from enum import IntEnum
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any
 
 from canopen import objectdictionary as od_mod
 from canopen.objectdictionary import ODVariable
@@ -144,7 +145,7 @@ class Emcy:
         return _EMCY.pack(self.code, self.register, self.vendor.ljust(5, b"\x00")[:5])
 
     @classmethod
-    def decode(cls, data: bytes) -> "Emcy":
+    def decode(cls, data: bytes) -> Emcy:
         """An EMCY from its frame data (a short frame is padded with zeros; ValueError past 8 bytes)."""
         if len(data) > 8:
             raise ValueError(f"EMCY frame of {len(data)} bytes: a CAN frame carries at most 8")
@@ -327,7 +328,7 @@ class SdoServer:
             self.store.write_bytes(index, sub, bytes(payload))
         return response
 
-    def _initiate_upload(self, data: bytes, index: int, sub: int) -> bytes:
+    def _initiate_upload(self, data: bytes, index: int, sub: int) -> bytes:  # noqa: ARG002 - the interface's signature
         self._upload = self._download = None
         payload = self.store.read_bytes(index, sub)
         if len(payload) <= 4:
@@ -422,7 +423,7 @@ class PdoCodec:
         self.unpack = self.struct.unpack
 
     @classmethod
-    def from_od(cls, od: Any, map_index: int) -> "PdoCodec":
+    def from_od(cls, od: Any, map_index: int) -> PdoCodec:
         """Compile the mapping stored as defaults of ``map_index`` in an EDS dictionary."""
         return cls(od, pdo_mapping(lambda key: _od_default(od, *key), map_index))
 

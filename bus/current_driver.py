@@ -22,8 +22,16 @@ import canopen
 
 from rths.bus.canopen_master import CanMaster
 from rths.bus.canopen_proto import check_node_id
-from rths.bus.current_driver_proto import (ACTUAL_COB_BASE, SETPOINT_COB_BASE, STATUS_ENABLED, STATUS_FAULT,
-                                           DriverObj, current_driver_eds_path, decode_actual, encode_setpoint)
+from rths.bus.current_driver_proto import (
+    ACTUAL_COB_BASE,
+    SETPOINT_COB_BASE,
+    STATUS_ENABLED,
+    STATUS_FAULT,
+    DriverObj,
+    current_driver_eds_path,
+    decode_actual,
+    encode_setpoint,
+)
 from rths.errors import ProtocolError
 
 __all__ = ["CurrentDriverClient", "DRIVER_PRODUCT_CODE"]

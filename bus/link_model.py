@@ -104,7 +104,7 @@ class WanProfile(BaseModel):
 
     # -- construction ------------------------------------------------------------------------
     @classmethod
-    def load(cls, path) -> "WanProfile":
+    def load(cls, path) -> WanProfile:
         """Read a profile from a TOML (``.toml``) or JSON file; errors name the file and field."""
         import tomllib
 
@@ -125,7 +125,7 @@ class WanProfile(BaseModel):
             raise UserError(f"--wan-profile {p}: {where}: {err['msg']}") from None
 
     @classmethod
-    def round_trip(cls, rtt_ms: float, rtt_jitter_ms: float = 0.0, **kw) -> "WanProfile":
+    def round_trip(cls, rtt_ms: float, rtt_jitter_ms: float = 0.0, **kw) -> WanProfile:
         """One direction of a link whose round trip is ``rtt_ms +/- rtt_jitter_ms``.
 
         Half the delay each way; jitter ``rtt_jitter_ms / sqrt(2)`` each way, so that the sum

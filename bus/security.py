@@ -50,9 +50,10 @@ import socket
 import ssl
 import stat
 import time
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterable, Mapping, Sequence
+from typing import Any
 
 from cryptography import x509
 from cryptography.exceptions import InvalidSignature
@@ -155,7 +156,7 @@ class SiteFiles:
     private_key: Path
 
     @classmethod
-    def in_dir(cls, directory: str | Path, site: str | None = None) -> "SiteFiles":
+    def in_dir(cls, directory: str | Path, site: str | None = None) -> SiteFiles:
         """The file names ``rths certs`` writes: ``DIR/ca.pem``, ``DIR/<site>.pem``, ``DIR/<site>.key``.
 
         ``site`` defaults to the directory's name (``rths certs`` writes ``OUT/<site>/``).
@@ -165,7 +166,7 @@ class SiteFiles:
         return cls(site, d / "ca.pem", d / f"{site}.pem", d / f"{site}.key")
 
     @classmethod
-    def load(cls, directory: str | Path, site: str | None = None, *, valid_for: float = 0.0) -> "SiteFiles":
+    def load(cls, directory: str | Path, site: str | None = None, *, valid_for: float = 0.0) -> SiteFiles:
         """:meth:`in_dir`, then :meth:`check`."""
         files = cls.in_dir(directory, site)
         files.check(valid_for=valid_for)
@@ -206,7 +207,7 @@ class SiteFiles:
         key = serialization.load_pem_private_key(self.private_key.read_bytes(), password=None)
         if key.public_key().public_numbers() != cert.public_key().public_numbers():
             raise UserError(f"{self.private_key} is not the key of {self.certificate}")
-        now = _dt.datetime.now(_dt.timezone.utc)
+        now = _dt.datetime.now(_dt.UTC)
         until = now + _dt.timedelta(seconds=valid_for)
         for path, c in ((self.ca_certificate, ca), (self.certificate, cert)):
             if now < c.not_valid_before_utc:
@@ -280,7 +281,7 @@ def create_test_ca(directory: str | Path, test_id: str, *, days: float = DEFAULT
     if not overwrite and (cert_path.exists() or key_path.exists()):
         raise UserError(f"{d} already holds a CA; use it (load_test_ca) or pass overwrite=True (--force) to replace it")
     key = ec.generate_private_key(ec.SECP256R1())
-    now = _dt.datetime.now(_dt.timezone.utc)
+    now = _dt.datetime.now(_dt.UTC)
     name = _subject(test_id, f"rths test CA {test_id}")
     ski = x509.SubjectKeyIdentifier.from_public_key(key.public_key())
     cert = (
@@ -330,7 +331,8 @@ def _alt_names(hosts: Iterable[str]) -> list[x509.GeneralName]:
         try:
             names.append(x509.IPAddress(ipaddress.ip_address(host)))
         except ValueError:
-            if not re.fullmatch(r"[A-Za-z0-9]([A-Za-z0-9-]{0,61}[A-Za-z0-9])?(\.[A-Za-z0-9]([A-Za-z0-9-]{0,61}[A-Za-z0-9])?)*", host):
+            if not re.fullmatch(r"[A-Za-z0-9]([A-Za-z0-9-]{0,61}[A-Za-z0-9])?(\.[A-Za-z0-9]([A-Za-z0-9-]{0,61}[A-Za-z0-9])?)*",
+                                host):
                 raise UserError(f"host {host!r}: give a DNS name (lab1.example.org) or an IP address (192.0.2.10)") from None
             names.append(x509.DNSName(host.lower()))
     return names
@@ -362,7 +364,7 @@ def issue_site_certificate(ca: CertificateAuthority, site: str, hosts: Sequence[
     if not overwrite and (files.certificate.exists() or files.private_key.exists()):
         raise UserError(f"{files.certificate.parent} already holds {site}'s certificate; pass overwrite=True "
                         "(--force) to replace it")
-    now = _dt.datetime.now(_dt.timezone.utc)
+    now = _dt.datetime.now(_dt.UTC)
     end = ca.certificate.not_valid_after_utc
     if days is not None:
         end = min(end, now + _dt.timedelta(days=_check_days(days)))
@@ -649,7 +651,7 @@ def probe_tls(endpoint: str, files: SiteFiles, expected_site: str, *, timeout: f
     except ssl.SSLError as exc:
         raise UserError(f"{endpoint}: TLS refused ({exc.reason or exc}); is it a tls/ endpoint of a site of "
                         "this test?") from None
-    except (ConnectionRefusedError, socket.timeout, TimeoutError, OSError) as exc:
+    except (ConnectionRefusedError, TimeoutError, OSError) as exc:
         raise LinkSilentError(f"{endpoint}: no answer ({exc}); is the site running?") from None
     names = [v for rdn in cert.get("subject", ()) for k, v in rdn if k == "commonName"]
     name = names[0] if names else None
@@ -668,7 +670,7 @@ def _expect_no_alert(tls: ssl.SSLSocket, endpoint: str) -> None:
     tls.settimeout(0.3)
     try:
         data = tls.recv(1)
-    except (socket.timeout, TimeoutError):
+    except TimeoutError:
         return
     except ssl.SSLError as exc:
         raise UserError(f"{endpoint}: the peer rejected this site's certificate ({exc.reason or exc}); it "

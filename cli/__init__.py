@@ -51,7 +51,7 @@ _CHOICE = re.compile(r"argument (\S+?)(?:/\S+)?: invalid choice: '([^']*)' \(cho
 class _Parser(argparse.ArgumentParser):
     """argparse, with a refused flag as one line naming it and the fix (no usage dump)."""
 
-    def error(self, message: str):  # noqa: D401 - argparse's hook
+    def error(self, message: str):
         m = _CHOICE.fullmatch(message)
         if m:
             flag, value, choices = m.groups()

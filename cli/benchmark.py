@@ -7,9 +7,20 @@ import json
 import sys
 from pathlib import Path
 
+from rths.cli.common import (
+    FORMATTER,
+    add_record_arguments,
+    check_bus,
+    check_output,
+    load_scaled_record,
+    nonnegative_int,
+    parse_options,
+    rate,
+    seed,
+    show_progress,
+    written,
+)
 from rths.errors import UserError
-from rths.cli.common import (FORMATTER, add_record_arguments, check_bus, check_output, load_scaled_record,
-                                   nonnegative_int, parse_options, rate, seed, show_progress, written)
 
 TABLE_KEYS = ("J1", "J1_signed", "J2", "J2_true", "J2_floor", "J3", "J4", "J5", "J6", "J7", "J8", "J9")
 
@@ -211,7 +222,7 @@ class _OpenSeesCase:
         self.defn = defn
         self.sub = None
 
-    def __call__(self, case, ag, dt, params):
+    def __call__(self, case, ag, dt, params):  # noqa: ARG002 - the interface's signature
         from rths.structures.opensees import opensees_substructure
 
         if self.sub is None:

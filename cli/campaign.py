@@ -7,8 +7,8 @@ import json
 import re
 import sys
 
-from rths.errors import UserError
 from rths.cli.common import FORMATTER, check_output, nonnegative_int, show_progress, written
+from rths.errors import UserError
 
 _ADDRESS = re.compile(r"^(tcp|tls|inproc|ucx|ws|wss)://\S+$")
 
@@ -41,8 +41,8 @@ def _load(args):
 
     if args.records_dir is None:
         return load_campaign(args.file)
-    from pathlib import Path
     import tomllib
+    from pathlib import Path
 
     p = Path(args.file)   # read the raw table, override records_dir, validate once
     if not p.is_file():

@@ -13,9 +13,19 @@ from __future__ import annotations
 
 import argparse
 
+from rths.cli.common import (
+    FORMATTER,
+    check_bus,
+    check_output,
+    parse_band,
+    parse_pair,
+    positive,
+    rate,
+    seed,
+    show_progress,
+    written,
+)
 from rths.errors import UserError
-from rths.cli.common import (FORMATTER, check_bus, check_output, parse_band, parse_pair, positive, rate,
-                                   seed, show_progress, written)
 
 __all__ = ["register", "run"]
 

@@ -25,7 +25,7 @@ import random
 import subprocess
 import sys
 import time
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 
 from rths.errors import UserError
@@ -62,7 +62,8 @@ def register(sub) -> None:
                         "(split equally between the directions)")
     p.add_argument("--wan-jitter-ms", type=float, metavar="MS", help="standard deviation of the emulated round trip")
     p.add_argument("--wan-loss", type=float, metavar="P", help="datagram loss probability (the sites then talk udp/)")
-    p.add_argument("--wan-profile", metavar="FILE", help="a WAN profile (TOML/JSON, rths.sites.distributed.wan.WanProfile) for each direction")
+    p.add_argument("--wan-profile", metavar="FILE",
+                   help="a WAN profile (TOML/JSON, rths.bus.link_model.WanProfile) for each direction")
     p.add_argument("--live", action="store_true",
                    help="serve the run to the Foxglove app on ws://127.0.0.1 (a port of its own; the layout "
                         "file is printed)")
@@ -120,7 +121,7 @@ def _private_bus(bus: str) -> str:
 
 
 def _run_dir(root: str, name: str) -> Path:
-    stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ")
+    stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
     base = Path(root) / f"{name}-{stamp}"
     path, i = base, 1
     while path.exists():
@@ -139,8 +140,8 @@ def start_sites(defn, run_dir: Path, *, relay: bool = False):
     relay as a third item; the caller stops them.
     """
     from rths.bus.zenoh import free_port
-    from rths.emulator.host import die_with_parent
     from rths.config.definition import apply_overrides, dump_toml
+    from rths.emulator.host import die_with_parent
 
     link = defn.link
     wan = bool(link.wan_delay_ms or link.wan_jitter_ms or link.wan_loss or link.wan_profile) or relay
@@ -168,7 +169,7 @@ def start_sites(defn, run_dir: Path, *, relay: bool = False):
     defn = parse_test(data, "resolved test", base_dir=defn.base_dir)
     run_dir = run_dir.resolve()   # the sites may run in the test definition's folder
     test_file = run_dir / "test.toml"
-    test_file.write_text(f"# resolved by rths run at {datetime.now(timezone.utc).isoformat()}\n"
+    test_file.write_text(f"# resolved by rths run at {datetime.now(UTC).isoformat()}\n"
                          + (f"# relative paths are relative to {defn.base_dir}\n" if defn.base_dir else "")
                          + dump_toml(defn))
     py = [sys.executable, "-m", "rths"]
@@ -356,11 +357,10 @@ def _experiment(args) -> int | None:
 
 
 def run(args) -> int:
+    from rths.config.definition import dump_toml
     from rths.sites.distributed.coordinator import Coordinator
     from rths.sites.distributed.experimental import check_experimental
     from rths.sites.distributed.numerical import check_numerical
-    from rths.config.definition import dump_toml
-
     from rths.sites.lab.faults import parse_injection
 
     done = _experiment(args)
@@ -395,10 +395,12 @@ def run(args) -> int:
                             "entries with ports in the test definition)")
     elif any(inj.kind in ("cut", "spike") for inj in injections):
         defn, procs, relay = start_sites(defn, run_dir, relay=True)
-        endpoints = [ep for ep in defn.sites.experimental.listen if ep.startswith(("tcp/", "tls/"))][:1] + defn.sites.numerical.listen
+        tcp = [ep for ep in defn.sites.experimental.listen if ep.startswith(("tcp/", "tls/"))]
+        endpoints = tcp[:1] + defn.sites.numerical.listen
     else:
         defn, procs = start_sites(defn, run_dir)
-        endpoints = [ep for ep in defn.sites.experimental.listen if ep.startswith(("tcp/", "tls/"))][:1] + defn.sites.numerical.listen
+        tcp = [ep for ep in defn.sites.experimental.listen if ep.startswith(("tcp/", "tls/"))]
+        endpoints = tcp[:1] + defn.sites.numerical.listen
     progress = _Progress(args.quiet)
     outcome = None
     session = coordinator = live = tap = None

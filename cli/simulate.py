@@ -6,8 +6,8 @@ import json
 
 import numpy as np
 
-from rths.errors import UserError
 from rths.cli.common import FORMATTER, add_record_arguments, check_output, load_scaled_record, rate, written
+from rths.errors import UserError
 
 
 def register(sub) -> None:

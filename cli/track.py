@@ -15,9 +15,19 @@ import argparse
 import json
 from pathlib import Path
 
+from rths.cli.common import (
+    FORMATTER,
+    add_record_arguments,
+    check_output,
+    load_scaled_record,
+    parse_band,
+    positive,
+    rate,
+    seed,
+    show_progress,
+    written,
+)
 from rths.errors import UserError
-from rths.cli.common import (FORMATTER, add_record_arguments, check_output, load_scaled_record, parse_band,
-                                   positive, rate, seed, show_progress, written)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -62,11 +72,11 @@ def _validate(args) -> None:
 
 
 def run(args) -> int:
+    from rths.controllers.base import design_controller
     from rths.emulator import BENCHMARK_PARAMS, perturbed_set
     from rths.emulator.setup import benchmark_setup
-    from rths.sites.lab.tracking import run_tracking, tracking_metrics, trajectory
-    from rths.controllers.base import design_controller
     from rths.experiments.vrths import identify_nominal
+    from rths.sites.lab.tracking import run_tracking, tracking_metrics, trajectory
 
     _validate(args)
     dt = 1.0 / args.rate

@@ -39,7 +39,7 @@ import math
 import re
 import tomllib
 from pathlib import Path
-from typing import Any, Literal, Optional
+from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
@@ -64,7 +64,7 @@ class TestSection(_Section):
     # (rths.experiments); every other test runs through them
     sites: Literal["distributed"] = "distributed"
     rate_hz: float = Field(1024.0, gt=0)
-    duration_s: Optional[float] = Field(None, gt=0, description="keep the first S seconds of the record")
+    duration_s: float | None = Field(None, gt=0, description="keep the first S seconds of the record")
 
     @field_validator("name")
     @classmethod
@@ -87,18 +87,18 @@ class StructureSection(_Section):
 
     kind: Literal["vrths", "opensees", "mr-damper-building"] = "vrths"
     case: int = Field(1, ge=1, le=4)
-    damping: Optional[float] = Field(None, gt=0, lt=1, description="mr-damper-building: modal damping ratio (0.02)")
-    integrator: Optional[str | dict] = Field(None, description='default "rk4" (vrths); the script\'s own (opensees)')
+    damping: float | None = Field(None, gt=0, lt=1, description="mr-damper-building: modal damping ratio (0.02)")
+    integrator: str | dict | None = Field(None, description='default "rk4" (vrths); the script\'s own (opensees)')
     # an OpenSees model (rths.structures.opensees): the script and the interface DOFs
-    opensees: Optional[str] = None
-    interface: Optional[list[list[int]]] = None
-    record_dofs: Optional[list[list[int]]] = Field(None, alias="record")
-    ground_motion_dof: Optional[int] = Field(None, ge=1, le=6)
+    opensees: str | None = None
+    interface: list[list[int]] | None = None
+    record_dofs: list[list[int]] | None = Field(None, alias="record")
+    ground_motion_dof: int | None = Field(None, ge=1, le=6)
 
     model_config = ConfigDict(extra="forbid", populate_by_name=True)
 
     @model_validator(mode="after")
-    def _kind(self) -> "StructureSection":
+    def _kind(self) -> StructureSection:
         if self.opensees is not None and self.kind == "vrths":
             self.kind = "opensees"
         if self.kind == "opensees" and not self.opensees:
@@ -113,7 +113,7 @@ class RecordSection(_Section):
 
     name: str = "elcentro"
     scale: float = Field(0.4, gt=0)
-    units: Optional[Literal["g", "m/s2"]] = None
+    units: Literal["g", "m/s2"] | None = None
 
     @field_validator("scale")
     @classmethod
@@ -138,7 +138,7 @@ class ControllerSection(_Section):
 
     name: str = "model-based-fffb"
     options: dict[str, Any] = Field(default_factory=dict)
-    model: Optional[str] = Field(None, description="an identified model file; default: identify at the experimental site")
+    model: str | None = Field(None, description="an identified model file; default: identify at the experimental site")
 
     @field_validator("name")
     @classmethod
@@ -155,11 +155,11 @@ class IdentificationSection(_Section):
     orders: tuple[int, int] = (0, 5)
     fit_band_hz: tuple[float, float] = (0.25, 80.0)
     seed: int = Field(12345, ge=0)
-    current_A: Optional[float] = Field(None, ge=0, description="an MR damper specimen: the current it runs at "
+    current_A: float | None = Field(None, ge=0, description="an MR damper specimen: the current it runs at "
                                        "(default 1 A)")
 
     @model_validator(mode="after")
-    def _bands(self) -> "IdentificationSection":
+    def _bands(self) -> IdentificationSection:
         for name in ("band_hz", "fit_band_hz"):
             lo, hi = getattr(self, name)
             if not 0 < lo < hi:
@@ -191,12 +191,12 @@ class ExperimentalSection(_Section):
     setup: Literal["can", "emulated"] = "can"
     bus: str = "udp:"
     emulator: bool = Field(True, description="rths run starts the emulator process (false: nodes are already on the bus)")
-    emulator_config: Optional[str] = None
-    nodes: Optional[list[int]] = None
+    emulator_config: str | None = None
+    nodes: list[int] | None = None
     seed: int = Field(0, ge=0, le=2 ** 32 - 1)
     noise: bool = True
-    perturbed_seed: Optional[int] = Field(None, ge=0)
-    actuator_rate_hz: Optional[float] = Field(None, gt=0, description="multi-rate: the lab's loop rate, a multiple of test.rate_hz")
+    perturbed_seed: int | None = Field(None, ge=0)
+    actuator_rate_hz: float | None = Field(None, gt=0, description="multi-rate: the lab's loop rate, a multiple of test.rate_hz")
     stroke_m: float = Field(7e-3, gt=0)
     velocity_mps: float = Field(0.3, gt=0)
     force_N: float = Field(8900.0, gt=0)
@@ -207,11 +207,11 @@ class ExperimentalSection(_Section):
                            "tick, then spins (1e6: spin the whole period, for a machine with a core to spare)")
     emulator_spin_us: float = Field(400.0, ge=0, le=1e6, description="the emulator polls the bus this long "
                                     "either side of the SYNC it expects, and blocks otherwise")
-    specimen: Optional[SpecimenSection] = None
-    driver: Optional[DriverSection] = None
+    specimen: SpecimenSection | None = None
+    driver: DriverSection | None = None
 
     @model_validator(mode="after")
-    def _driver(self) -> "ExperimentalSection":
+    def _driver(self) -> ExperimentalSection:
         if self.driver is not None and self.specimen is None:
             raise ValueError('driver: a current driver drives an MR damper; give specimen = {kind = "mr_damper"}')
         return self
@@ -243,7 +243,7 @@ class LinkSection(_Section):
     wan_delay_ms: float = Field(0.0, ge=0, le=5000, description="emulated round trip (ms)")
     wan_jitter_ms: float = Field(0.0, ge=0, le=5000)
     wan_loss: float = Field(0.0, ge=0, lt=1)
-    wan_profile: Optional[str] = None
+    wan_profile: str | None = None
     probes: int = Field(200, ge=10, le=100000)
     safety_ms: float = Field(0.0, ge=0)
     extrapolate_ms: float = Field(10.0, ge=0, description="a late target is extrapolated this long, then held")
@@ -251,7 +251,7 @@ class LinkSection(_Section):
     playout_margin_ms: float = Field(2.0, ge=0)
     extrapolation_limit: float = Field(0.6, gt=0, le=1)
     max_hold_s: float = Field(10.0, gt=0)
-    pace: Optional[int] = Field(None, ge=1, description="continuous: actuator periods per step (default: from the link)")
+    pace: int | None = Field(None, ge=1, description="continuous: actuator periods per step (default: from the link)")
 
 
 class SiteEndpoints(_Section):
@@ -293,11 +293,11 @@ class SafetySection(_Section):
     energy_threshold: float = Field(0.2, gt=0, le=10, description="loss factor that aborts the test")
     energy_window_s: float = Field(0.5, gt=0, le=60, description="at least one period of the first mode")
     energy_min_J: float = Field(0.05, ge=0)
-    max_acceleration_mps2: Optional[float] = Field(None, gt=0, description="largest |a_d| of a target")
-    max_increment_m: Optional[float] = Field(None, gt=0, description="largest change of x_d in one step")
+    max_acceleration_mps2: float | None = Field(None, gt=0, description="largest |a_d| of a target")
+    max_increment_m: float | None = Field(None, gt=0, description="largest change of x_d in one step")
     force_margin: float = Field(0.95, gt=0, le=1, description="the site stops at this share of force_N")
     rest_velocity_mps: float = Field(0.01, gt=0, le=0.3, description="ramp to rest after a soft abort")
-    device_watchdog_ms: Optional[float] = Field(None, ge=0, le=60000, description="0 leaves it off")
+    device_watchdog_ms: float | None = Field(None, ge=0, le=60000, description="0 leaves it off")
 
 
 class SemiActiveSection(_Section):
@@ -309,7 +309,7 @@ class SemiActiveSection(_Section):
     q_drift: float = Field(1.0, gt=0, description="LQR weight on the storey drifts (10 mm) against the force (100 kN)")
 
     @model_validator(mode="after")
-    def _shaping(self) -> "SemiActiveSection":
+    def _shaping(self) -> SemiActiveSection:
         if self.command_shaping and self.law != "clipped-optimal":
             raise ValueError('command_shaping applies to law = "clipped-optimal" only')
         return self
@@ -323,7 +323,7 @@ class SecuritySection(_Section):
     test's access rules, on ``tls/`` endpoints.  Unset: plain TCP on loopback.
     """
 
-    certs: Optional[str] = None
+    certs: str | None = None
 
 
 class TestDefinition(_Section):
@@ -339,12 +339,12 @@ class TestDefinition(_Section):
     sites: SitesSection = Field(default_factory=SitesSection)
     safety: SafetySection = Field(default_factory=SafetySection)
     security: SecuritySection = Field(default_factory=SecuritySection)
-    semiactive: Optional[SemiActiveSection] = None
+    semiactive: SemiActiveSection | None = None
     #: the folder relative paths in the file are resolved against (not written back)
-    base_dir: Optional[str] = Field(None, exclude=True)
+    base_dir: str | None = Field(None, exclude=True)
 
     @model_validator(mode="after")
-    def _mr_damper(self) -> "TestDefinition":
+    def _mr_damper(self) -> TestDefinition:
         building = self.structure.kind == "mr-damper-building"
         if building != (self.experimental.specimen is not None):
             raise ValueError('structure.kind = "mr-damper-building" and experimental.specimen = {kind = "mr_damper"} '
@@ -373,7 +373,7 @@ class TestDefinition(_Section):
         return self.structure.kind == "mr-damper-building"
 
     @model_validator(mode="after")
-    def _rates(self) -> "TestDefinition":
+    def _rates(self) -> TestDefinition:
         rate = self.experimental.actuator_rate_hz
         if rate is not None:
             ratio = rate / self.test.rate_hz
@@ -420,7 +420,7 @@ class TestDefinition(_Section):
         p = Path(value).expanduser()
         return p if p.is_absolute() or self.base_dir is None else Path(self.base_dir) / p
 
-    def with_absolute_paths(self) -> "TestDefinition":
+    def with_absolute_paths(self) -> TestDefinition:
         """A copy whose file paths are absolute (what ``rths run`` writes into the run directory)."""
         changes = {}
         if self.structure.opensees:
@@ -516,7 +516,8 @@ def dump_toml(defn: TestDefinition) -> str:
     data = defn.model_dump(by_alias=True, exclude_none=True)
     out = []
     for section, fields in data.items():
-        flat = {k: v for k, v in fields.items() if not (isinstance(v, dict) and v and all(isinstance(x, dict) for x in v.values()))}
+        flat = {k: v for k, v in fields.items() if not (isinstance(v, dict)
+                                                        and v and all(isinstance(x, dict) for x in v.values()))}
         nested = {k: v for k, v in fields.items() if k not in flat}
         out.append(f"[{section}]")
         out += [f"{k} = {_toml_value(v)}" for k, v in flat.items()]

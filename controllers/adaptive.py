@@ -22,7 +22,6 @@ commanded at step k-1, so every regression pairs ``x_m,k`` with ``x_c,k-1`` and 
 
 from __future__ import annotations
 
-
 import numpy as np
 from scipy import signal
 

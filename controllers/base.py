@@ -13,12 +13,13 @@ from __future__ import annotations
 
 import inspect
 from abc import ABC, abstractmethod
-from typing import Callable, ClassVar
+from collections.abc import Callable
+from typing import ClassVar
 
 import numpy as np
 
 #: name -> factory(dt, **options) -> Controller; filled by :func:`register`.
-CONTROLLERS: dict[str, type["Controller"]] = {}
+CONTROLLERS: dict[str, type[Controller]] = {}
 
 
 class Controller(ABC):

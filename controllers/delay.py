@@ -29,7 +29,8 @@ def model_loop_delay(model, dt: float | None = None) -> float:
     """Equivalent delay (s) from command to measurement that the loop sees, from a model.
 
     The phase slope of the identified continuous model over 0.5-5 Hz, where earthquake-type
-    trajectories carry most of their energy (``model.delay_estimate_s()``), plus half a sample for the D/A's zero-order hold, whose
+    trajectories carry most of their energy (``model.delay_estimate_s()``),
+    plus half a sample for the D/A's zero-order hold, whose
     response ``(1 - exp(-s T))/(s T)`` is a pure delay of ``T/2`` at low frequency (Franklin,
     Powell & Workman, *Digital Control of Dynamic Systems*, 3rd ed. 1998, section 6.3.1).
 

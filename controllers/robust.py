@@ -26,6 +26,7 @@ The prediction holds for the *fixed* design only (the online adaptation of
 from __future__ import annotations
 
 import itertools
+
 import numpy as np
 from scipy.optimize import brentq
 

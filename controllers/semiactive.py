@@ -72,7 +72,7 @@ class SemiActiveLaw(ABC):
     #: name used in test definitions and result tables
     name: str = ""
 
-    def reset(self) -> None:
+    def reset(self) -> None:  # noqa: B027 - an optional hook
         """Back to the initial state."""
 
     @abstractmethod

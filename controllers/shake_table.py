@@ -40,11 +40,10 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy import fft, signal
 
-from rths.identification.frequency_response import FrequencyResponse, h1_estimate
 from rths.controllers.base import Controller, DiscreteSISO
-from rths.identification.siso import (IdentifiedModel, band_limited_white_noise,
-                                             continuous_response, fit_rational)
 from rths.controllers.model_based import design_lqg
+from rths.identification.frequency_response import FrequencyResponse, h1_estimate
+from rths.identification.siso import IdentifiedModel, band_limited_white_noise, continuous_response, fit_rational
 
 __all__ = [
     "TableMotion", "desired_motion", "DisplacementCommand", "TableIdentification", "identify_table",
@@ -77,7 +76,7 @@ class TableMotion:
     def t(self) -> np.ndarray:
         return np.arange(self.n) * self.dt
 
-    def scaled(self, factor: float) -> "TableMotion":
+    def scaled(self, factor: float) -> TableMotion:
         return TableMotion(self.x * factor, self.v * factor, self.a * factor, self.dt, self.band_hz)
 
     def peaks(self) -> dict:
@@ -340,7 +339,7 @@ def identify_table(setup, *, dt: float, payload_modes: int = 0, table_orders: tu
 
 def _noise_rms(y: np.ndarray, u: np.ndarray, fs: float, nperseg: int, band_hz) -> float:
     """Sensor-noise RMS from the incoherent output spectrum above the excitation band."""
-    kw = dict(fs=fs, nperseg=nperseg, noverlap=nperseg // 2)
+    kw = {"fs": fs, "nperseg": nperseg, "noverlap": nperseg // 2}
     f, pyy = signal.welch(y, **kw)
     _, coh = signal.coherence(u, y, **kw)
     above = f > 1.5 * band_hz[1]

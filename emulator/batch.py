@@ -14,7 +14,7 @@ control problem for real-time hybrid simulation", MSSP 135, 2020).
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -136,7 +136,7 @@ class BatchSetup:
             why = batchable_setup(s)
             if why is not None:
                 raise ValueError(f"run {r}: cannot batch {why}")
-        self.n_runs = R = len(setups)
+        self.n_runs = len(setups)
         self.dt = _same([s.dt for s in setups], "sample period")
         self.quantize = _same([s.quantize for s in setups], "quantize switch")
         self.noise = _same([s.noise for s in setups], "noise switch")

@@ -1,6 +1,7 @@
 """An emulated CiA 408 servo-hydraulic actuator controller: one CANopen node.
 
-The node is the device side of the CAN wire (CANopen CiA 301 and the fluid-power profile CiA 408): an object dictionary typed by the
+The node is the device side of the CAN wire (CANopen CiA 301 and the fluid-power profile CiA 408):
+an object dictionary typed by the
 shipped EDS (``bus/data/rths_actuator.eds``), NMT slave, SDO server, heartbeat producer,
 RPDO set-points, TPDO sensor values on SYNC, EMCY on every fault, the CiA 408 device state
 machine and the device-level watchdogs and limits.  It keeps no socket: it consumes frames and
@@ -56,13 +57,35 @@ from __future__ import annotations
 
 import math
 import struct
-from typing import Callable
+from collections.abc import Callable
 
 from rths.bus.canopen_proto import (
-    CW_D, CW_H, CW_M, CW_R, EMCY_BASE, HEARTBEAT_BASE, SDO_RX_BASE, SDO_TX_BASE,
-    STATE_SHIFT, ABORT, ControlMode, DeviceState, Emcy, NmtCommand, NmtState, Obj,
-    ObjectStore, PdoCodec, SdoAbort, SdoServer, eds_path, pdo_mapping, POSITION_UNIT,
-    FORCE_UNIT, ACCELERATION_UNIT, SPOOL_FULL_SCALE,
+    ABORT,
+    ACCELERATION_UNIT,
+    CW_D,
+    CW_H,
+    CW_M,
+    CW_R,
+    EMCY_BASE,
+    FORCE_UNIT,
+    HEARTBEAT_BASE,
+    POSITION_UNIT,
+    SDO_RX_BASE,
+    SDO_TX_BASE,
+    SPOOL_FULL_SCALE,
+    STATE_SHIFT,
+    ControlMode,
+    DeviceState,
+    Emcy,
+    NmtCommand,
+    NmtState,
+    Obj,
+    ObjectStore,
+    PdoCodec,
+    SdoAbort,
+    SdoServer,
+    eds_path,
+    pdo_mapping,
 )
 
 from .sensors import DISPLACEMENT_M_PER_V, FULL_SCALE_V
@@ -213,7 +236,7 @@ class CanNode(PdoDevice):
         self.dt = float(dt)
         self.gain = float(gain)
         self.sdo = SdoServer(self.store)
-        self.on_physics_change: Callable[["CanNode"], None] | None = None
+        self.on_physics_change: Callable[[CanNode], None] | None = None
         self.spool_feedback: Callable[[], float] | None = None
         self._valve_input = 0.0  # m of error, the last valve input commanded (0x6301)
         self._load_settings()

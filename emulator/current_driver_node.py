@@ -49,12 +49,29 @@ import struct
 from typing import Protocol
 
 from rths.bus.canopen_proto import (
-    ABORT, EMCY_BASE, HEARTBEAT_BASE, SDO_RX_BASE, SDO_TX_BASE, Emcy,
-    NmtCommand, NmtState, ObjectStore, PdoCodec, SdoAbort, SdoServer,
+    ABORT,
+    EMCY_BASE,
+    HEARTBEAT_BASE,
+    SDO_RX_BASE,
+    SDO_TX_BASE,
+    Emcy,
+    NmtCommand,
+    NmtState,
+    ObjectStore,
+    PdoCodec,
+    SdoAbort,
+    SdoServer,
 )
-from rths.bus.current_driver_proto import (CURRENT_UNIT, STATUS_AT_LIMIT, milliamps,
-                                           STATUS_CLIPPED, STATUS_ENABLED, STATUS_FAULT, DriverObj,
-                                           current_driver_eds_path)
+from rths.bus.current_driver_proto import (
+    CURRENT_UNIT,
+    STATUS_AT_LIMIT,
+    STATUS_CLIPPED,
+    STATUS_ENABLED,
+    STATUS_FAULT,
+    DriverObj,
+    current_driver_eds_path,
+    milliamps,
+)
 
 from .can_node import Frame, PdoDevice
 
@@ -201,7 +218,7 @@ class CurrentDriverNode(PdoDevice):
         else:
             self._apply(0.0)
 
-    def publish(self, now: float) -> list[Frame]:
+    def publish(self, now: float) -> list[Frame]:  # noqa: ARG002 - the interface's signature
         """After the physics of one SYNC: the actual current into 0x2110, then TPDO1."""
         values = self.store.values
         actual = float(self.damper.current)

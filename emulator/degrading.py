@@ -24,14 +24,13 @@ the damage is updated from the displacements at the end of every sample.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 
 from .specimen import Specimen
-from .transfer_system import (BENCHMARK_PARAMS, LinearTransferSystem, ServoHydraulicParams,
-                              TransferSystem, as_param_list)
+from .transfer_system import BENCHMARK_PARAMS, LinearTransferSystem, ServoHydraulicParams, TransferSystem, as_param_list
 
 __all__ = ["StiffnessDegradation", "DegradingFrame", "DegradingTransferSystem"]
 

@@ -43,33 +43,43 @@ import threading
 import time
 import tomllib
 from pathlib import Path
-from typing import Any, Literal, Optional
+from typing import Any, Literal
 
 import can
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from rths.bus.canopen_proto import (
-    NMT_ID, SDO_RX_BASE, SYNC_ID, ControlMode, Obj, check_node_id,
+    NMT_ID,
+    SDO_RX_BASE,
+    SYNC_ID,
+    ControlMode,
+    Obj,
+    check_node_id,
 )
-
-from rths.emulator.can_node import CanNode, Frame
 from rths.bus.current_driver_proto import DriverObj
+from rths.emulator.can_node import CanNode, Frame
 from rths.emulator.current_driver_node import CurrentDriverNode
 from rths.emulator.limits import Limits
 from rths.emulator.sensors import NOISE_RMS_F, NOISE_RMS_X, BandLimitedNoise
-from rths.emulator.setup import benchmark_setup
 from rths.emulator.servo import ServoHydraulicActuator
+from rths.emulator.setup import benchmark_setup
 from rths.emulator.specimen import Specimen
-from rths.emulator.transfer_system import (BENCHMARK_PARAMS, LinearTransferSystem, PhysicalTransferSystem,
-                                           ServoHydraulicParams, TransferSystem)
+from rths.emulator.transfer_system import (
+    BENCHMARK_PARAMS,
+    LinearTransferSystem,
+    PhysicalTransferSystem,
+    ServoHydraulicParams,
+    TransferSystem,
+)
 
 #: Default polling lead before an expected SYNC (s); see :class:`EmulatorHost`.
 DEFAULT_SPIN = 400e-6
 #: how long a SIGUSR1 makes the host drop its TPDOs (s; ``rths run --inject can:drop``)
 DROP_S = 0.2
 
-__all__ = ["DEFAULT_SPIN", "DROP_S", "NodeConfig", "SpecimenConfig", "DamperConfig", "HostConfig", "EmulatorHost", "load_host_config",
+__all__ = ["DEFAULT_SPIN", "DROP_S", "NodeConfig", "SpecimenConfig", "DamperConfig", "HostConfig", "EmulatorHost",
+           "load_host_config",
            "host_config", "serve_emulator", "spawn_emulator", "stop_process", "die_with_parent", "node_ids"]
 
 _MODES = {"axis_position": ControlMode.AXIS_POSITION, "closed_loop_spool": ControlMode.CLOSED_LOOP_SPOOL}
@@ -99,7 +109,7 @@ class NodeConfig(BaseModel):
     physical: dict[str, float] = Field(default_factory=dict)
 
     @model_validator(mode="after")
-    def _params_known(self) -> "NodeConfig":
+    def _params_known(self) -> NodeConfig:
         known = set(ServoHydraulicParams.__dataclass_fields__)
         unknown = set(self.params) - known
         if unknown:
@@ -168,7 +178,7 @@ class DamperConfig(BaseModel):
     rpdo_timeout_ms: int = Field(0, ge=0, le=65535)
 
     @model_validator(mode="after")
-    def _range(self) -> "DamperConfig":
+    def _range(self) -> DamperConfig:
         if self.setpoint_range < self.rated_current:
             raise ValueError(f"setpoint_range {self.setpoint_range} A must cover rated_current {self.rated_current} A")
         return self
@@ -208,16 +218,16 @@ class HostConfig(BaseModel):
     substeps: int = Field(8, ge=1, le=64)
     sample_rate: float = Field(4096.0, gt=0)
     samples_per_sync: int = Field(1, ge=1, le=255)
-    seed: Optional[int] = Field(0, ge=0, le=2 ** 32 - 1)
+    seed: int | None = Field(0, ge=0, le=2 ** 32 - 1)
     noise: bool = True
     quantize: bool = True
     literal_force_range: bool = False
     nodes: list[NodeConfig] = Field(default_factory=lambda: [NodeConfig()])
-    specimen: Optional[SpecimenConfig] = None
-    damper: Optional[DamperConfig] = None
+    specimen: SpecimenConfig | None = None
+    damper: DamperConfig | None = None
 
     @model_validator(mode="after")
-    def _consistent(self) -> "HostConfig":
+    def _consistent(self) -> HostConfig:
         ids = [n.node_id for n in self.nodes]
         if not ids:
             raise ValueError("nodes: give at least one node")
@@ -538,7 +548,7 @@ class EmulatorHost:
         for node in self.devices:
             self._send(node.shutdown(), node)
 
-    def start_thread(self) -> "EmulatorHost":
+    def start_thread(self) -> EmulatorHost:
         """Serve in a daemon thread (for ``virtual:`` buses in one process); stop with :meth:`stop`."""
         self._stop.clear()
         self._thread = threading.Thread(target=self.run, args=(self._stop,), daemon=True,

@@ -49,7 +49,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
-from typing import Union
 
 import numpy as np
 
@@ -81,7 +80,7 @@ class Polynomial:
     def __call__(self, i):
         return np.polyval(self.coefficients, np.abs(i)) if np.ndim(i) else _horner(self.coefficients, abs(i))
 
-    def scaled(self, factor: float) -> "Polynomial":
+    def scaled(self, factor: float) -> Polynomial:
         """The same dependence in other units (every coefficient times ``factor``)."""
         return Polynomial(tuple(c * factor for c in self.coefficients))
 
@@ -112,12 +111,12 @@ class Saturating:
             return self.saturated + (self.zero - self.saturated) * np.exp(-self.rate * np.abs(i))
         return self.saturated + (self.zero - self.saturated) * math.exp(-self.rate * abs(i))
 
-    def scaled(self, factor: float) -> "Saturating":
+    def scaled(self, factor: float) -> Saturating:
         """The same dependence in other units (values times ``factor``)."""
         return Saturating(self.zero * factor, self.saturated * factor, self.rate)
 
 
-CurrentDependence = Union[Polynomial, Saturating]
+CurrentDependence = Polynomial | Saturating
 
 
 def _dependence(owner: str, name: str, value) -> CurrentDependence:
@@ -222,7 +221,7 @@ class MRDamperParams:
         out = np.where(np.abs(v) <= vy, c1 * v, c1 * (a * zu * np.sign(v) + c0 * v) / (c0 + c1))
         return float(out) if out.ndim == 0 else out
 
-    def in_units(self, force: float, length: float) -> "MRDamperParams":
+    def in_units(self, force: float, length: float) -> MRDamperParams:
         """Convert a set given in other units to SI: ``force`` and ``length`` are their sizes in N and m.
 
         E.g. ``in_units(1.0, 1e-3)`` for N and mm, ``in_units(1e3, 1e-3)`` for kN and mm.

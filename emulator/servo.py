@@ -223,7 +223,7 @@ class ServoHydraulicActuator:
         spool_limit: float = 1e-3,
         rated_current: float = 0.01,
         no_load_velocity: float = 0.4,
-    ) -> "ServoHydraulicActuator":
+    ) -> ServoHydraulicActuator:
         """Physical parameters whose linearisation about rest is exactly ``params``.
 
         The free choices default to a small laboratory actuator of the benchmark's class:
@@ -267,6 +267,6 @@ class ServoHydraulicActuator:
         controller = ServoController(kp=kp, command_gain=params.gain, current_limit=rated_current)
         return cls(controller, valve, chamber)
 
-    def with_controller(self, **changes) -> "ServoHydraulicActuator":
+    def with_controller(self, **changes) -> ServoHydraulicActuator:
         """A copy with servo-controller fields changed (e.g. ``ki=...``)."""
         return replace(self, controller=replace(self.controller, **changes))

@@ -21,8 +21,7 @@ from __future__ import annotations
 import numpy as np
 
 from .limits import Limits
-from .sensors import (DISPLACEMENT_M_PER_V, FORCE_N_PER_V, FULL_SCALE_V, NOISE_RMS_F, NOISE_RMS_X,
-                      BandLimitedNoise, Converter)
+from .sensors import DISPLACEMENT_M_PER_V, FORCE_N_PER_V, FULL_SCALE_V, NOISE_RMS_F, NOISE_RMS_X, BandLimitedNoise, Converter
 from .transfer_system import BENCHMARK_PARAMS, LinearTransferSystem, ServoHydraulicParams, TransferSystem
 
 __all__ = ["EmulatedSetup", "benchmark_setup"]

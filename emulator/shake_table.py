@@ -51,10 +51,9 @@ from rths.structures.hysteresis import BoucWenStorey
 from rths.structures.models import modal_damping, shear_building_stiffness
 
 from .limits import Limits
-from .sensors import (DISPLACEMENT_M_PER_V, FORCE_N_PER_V, FULL_SCALE_V, NOISE_RMS_F, NOISE_RMS_X,
-                      BandLimitedNoise, Converter)
-from .setup import EmulatedSetup
 from .plant_params import BENCHMARK_PARAMS, ServoHydraulicParams
+from .sensors import DISPLACEMENT_M_PER_V, FORCE_N_PER_V, FULL_SCALE_V, NOISE_RMS_F, NOISE_RMS_X, BandLimitedNoise, Converter
+from .setup import EmulatedSetup
 from .transfer_system import TransferSystem
 
 __all__ = [
@@ -160,7 +159,7 @@ class LinearPayload:
         return self.M.shape[0]
 
     @classmethod
-    def bare(cls) -> "LinearPayload":
+    def bare(cls) -> LinearPayload:
         """No specimen: the bare table."""
         z = np.zeros((0, 0))
         return cls(z, z, z, "bare")

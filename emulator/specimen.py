@@ -70,11 +70,11 @@ class Specimen:
         return self.M.shape[0]
 
     @classmethod
-    def sdof(cls, me: float, ce: float, ke: float) -> "Specimen":
+    def sdof(cls, me: float, ce: float, ke: float) -> Specimen:
         """A single spring-mass-damper (the benchmark specimen is ``sdof(29.13, 114.2, 1.19e6)``)."""
         return cls([[me]], [[ce]], [[ke]])
 
     @classmethod
-    def diagonal(cls, me, ce, ke) -> "Specimen":
+    def diagonal(cls, me, ce, ke) -> Specimen:
         """Uncoupled spring-masses, one per actuator (sequences of equal length)."""
         return cls(np.diag(np.atleast_1d(me)), np.diag(np.atleast_1d(ce)), np.diag(np.atleast_1d(ke)))

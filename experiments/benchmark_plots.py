@@ -8,7 +8,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-
 from rths.analysis.plots import _figure, save_figure
 
 

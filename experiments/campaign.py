@@ -43,9 +43,10 @@ import itertools
 import json
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Optional
+from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
@@ -71,10 +72,10 @@ class ControllerEntry(_Section):
     """One controller of ``axes.controllers``: a name, or a table with options and a sweep."""
 
     name: str
-    label: Optional[str] = None
+    label: str | None = None
     options: dict[str, Any] = Field(default_factory=dict)
     sweep: dict[str, list[Any]] = Field(default_factory=dict, description="option -> values: one variant per combination")
-    model: Optional[str] = Field(None, description="an identified model file for this controller (model-error studies)")
+    model: str | None = Field(None, description="an identified model file for this controller (model-error studies)")
 
     @field_validator("name")
     @classmethod
@@ -92,7 +93,7 @@ class ControllerEntry(_Section):
         return v
 
     @model_validator(mode="after")
-    def _options(self) -> "ControllerEntry":
+    def _options(self) -> ControllerEntry:
         from rths.controllers.base import CONTROLLERS
 
         params = inspect.signature(CONTROLLERS[self.name].__init__).parameters
@@ -112,7 +113,7 @@ class CampaignSection(_Section):
     """``[campaign]``: the name, where records and the model come from, the task size."""
 
     name: str = "campaign"
-    records_dir: Optional[str] = Field(None, description="folder of the record files (relative: to the campaign file)")
+    records_dir: str | None = Field(None, description="folder of the record files (relative: to the campaign file)")
     model: str = Field("identify", description='"identify" (the nominal emulated plant, seed 12345) or a model file')
     batch_size: int = Field(84, ge=1, le=4096, description="runs per task, at most")
 
@@ -205,11 +206,11 @@ class Campaign(BaseModel):
 
     campaign: CampaignSection = Field(default_factory=CampaignSection)
     axes: AxesSection = Field(default_factory=AxesSection)
-    base_dir: Optional[str] = Field(None, exclude=True)
-    source: Optional[str] = Field(None, exclude=True)
+    base_dir: str | None = Field(None, exclude=True)
+    source: str | None = Field(None, exclude=True)
 
     @model_validator(mode="after")
-    def _labels(self) -> "Campaign":
+    def _labels(self) -> Campaign:
         labels = [v["label"] for v in variants(self)]
         dup = sorted({x for x in labels if labels.count(x) > 1})
         if dup:
@@ -365,8 +366,8 @@ def _needs_model(name: str) -> bool:
 
 def prepare(c: Campaign, tasks: list[Task], log: Callable[[str], None] = lambda m: None) -> None:
     """Load the records and the models the tasks need (here, once), and hand them to the tasks."""
-    from rths.identification.siso import IdentifiedModel
     from rths.experiments.vrths import identify_nominal
+    from rths.identification.siso import IdentifiedModel
     from rths.structures.ground_motion import load_record
 
     records = {}
@@ -399,8 +400,8 @@ _DESIGNS: dict = {}   # per worker process: a design serves every task of its co
 
 
 def _design(task: Task, case: int):
-    from rths.controllers.efc import pseudo_dynamic_stiffness
     from rths.controllers.base import design_controller
+    from rths.controllers.efc import pseudo_dynamic_stiffness
     from rths.structures.benchmark import vrths_case
 
     dt = 1.0 / task.rate_hz
@@ -441,7 +442,7 @@ def run_task(task: Task) -> dict:
     t0 = time.perf_counter()
     try:
         ctrl = _design(task, task.runs[0]["case"])
-    except Exception as exc:  # a controller that cannot be designed fails its runs, not the campaign
+    except Exception as exc:  # noqa: BLE001 - a controller that cannot be designed fails its runs, not the campaign
         return {"task": task.index, "results": [_failed(r, f"design failed: {type(exc).__name__}: {exc}")
                                                 for r in task.runs],
                 "batched": False, "wall_s": time.perf_counter() - t0}
@@ -462,7 +463,7 @@ def run_task(task: Task) -> dict:
             out = run_benchmark_batch(specs, ctrl, rate_hz=task.rate_hz, integrator=task.integrator)
             results = [_done(r, c, s) for r, c, s in zip(task.runs, out.criteria, out.steps)]
             return {"task": task.index, "results": results, "batched": True, "wall_s": time.perf_counter() - t0}
-        except Exception as exc:  # keep every run: one by one, each with its own error if it has one
+        except Exception as exc:  # noqa: BLE001 - keep every run: one by one, each with its own error if it has one
             note = f"batched loop failed ({type(exc).__name__}: {exc}); its runs ran one by one"
     results = []
     for run, spec in zip(task.runs, specs):
@@ -470,7 +471,7 @@ def run_task(task: Task) -> dict:
             res = run_case(spec.case, ctrl, spec.record, rate_hz=task.rate_hz, integrator=task.integrator,
                            params=spec.params, seed=spec.seed)
             results.append(_done(run, res.criteria, res.run.steps))
-        except Exception as exc:
+        except Exception as exc:  # noqa: BLE001 - any failure here is reported, not raised
             results.append(_failed(run, f"{type(exc).__name__}: {exc}"))
     out = {"task": task.index, "results": results, "batched": False, "wall_s": time.perf_counter() - t0}
     if note:
@@ -553,7 +554,7 @@ def execute(c: Campaign, *, workers: int | None = None, scheduler: str | None = 
                 task = futures[fut]
                 try:
                     outcome = fut.result()
-                except Exception as exc:  # a worker died, a task could not be shipped: its runs are recorded
+                except Exception as exc:  # noqa: BLE001 - a worker died, a task could not be shipped: its runs are recorded
                     outcome = {"task": task.index, "batched": False, "wall_s": None,
                                "results": [_failed(r, f"task failed: {type(exc).__name__}: {exc}") for r in task.runs]}
                 finished(task, outcome)

@@ -56,19 +56,24 @@ from __future__ import annotations
 import functools
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
 from rths.analysis.criteria import nrms, peak_error, tracking_delay
-from rths.controllers.semiactive import (CommandShaping, InverseDamperForce, PassiveOff, PassiveOn,
-                                         clip_current, design_clipped_optimal)
+from rths.controllers.semiactive import (
+    CommandShaping,
+    InverseDamperForce,
+    PassiveOff,
+    PassiveOn,
+    clip_current,
+    design_clipped_optimal,
+)
 from rths.emulator.damper_transfer_system import LARGE_SCALE_ACTUATOR, MRDamperTransferSystem, large_scale_actuator
 from rths.emulator.limits import Limits
-from rths.emulator.mr_damper import (LARGE_SCALE_DAMPER, LARGE_SCALE_DRIVER, CurrentDriver,
-                                     MRDamper, MRDamperParams)
+from rths.emulator.mr_damper import LARGE_SCALE_DAMPER, LARGE_SCALE_DRIVER, CurrentDriver, MRDamper, MRDamperParams
 from rths.emulator.sensors import BandLimitedNoise, Converter
 from rths.emulator.setup import EmulatedSetup
 from rths.sites.loop.local import LocalSite
@@ -252,7 +257,7 @@ class IdealDamperSite:
         self._x = self._f = 0.0
         self.command = None
 
-    def set_trial(self, k: int, xd, vd=None, ad=None, aux=None) -> None:
+    def set_trial(self, k: int, xd, vd=None, ad=None, aux=None) -> None:  # noqa: ARG002 - the interface's signature
         self._trials[k] = (float(xd), 0.0 if vd is None else float(vd))
         if aux is not None:
             self._aux[k] = float(np.asarray(aux, dtype=float).reshape(-1)[0])
@@ -812,9 +817,9 @@ def run_csi(currents=CSI_CURRENTS, *, rate_hz: float = RATE_HZ, design_current: 
         ``{"design_current_A", "currents": {"0.0": {"frf": {...}, "tracking": {"none": {...},
         "model-based-fffb": {...}}}}, "frf_curves": {...}}``; the curves are lists for plots.
     """
-    from rths.identification.frequency_response import equivalent_delay
     from rths.controllers.base import make_controller
-    from rths.sites.lab.tracking import run_tracking, trajectory, tracking_metrics
+    from rths.identification.frequency_response import equivalent_delay
+    from rths.sites.lab.tracking import run_tracking, tracking_metrics, trajectory
 
     dt = 1.0 / rate_hz
     model = identify_damper_actuator(dt, design_current, duration_s=identification_s)
@@ -1260,7 +1265,7 @@ def benchmark_command(args) -> int:
     records = _check_args(args)
     histories = {} if args.plot else None
 
-    def progress(name, strategy, metrics):
+    def progress(name, strategy, metrics):  # noqa: ARG001 - the caller's signature
         if not args.quiet:
             print(f"  {name} {strategy} done", file=sys.stderr, flush=True)
 

@@ -49,7 +49,7 @@ def plot_building_histories(histories: dict, record: str, path) -> Path:
     runs = _runs(histories, record)
     fig, ax = _figure(3, size=(9.0, 8.0))
     for strategy, res in runs.items():
-        kw = dict(color=_COLOURS.get(strategy), lw=0.8, label=STRATEGY_LABELS.get(strategy, strategy))
+        kw = {"color": _COLOURS.get(strategy), "lw": 0.8, "label": STRATEGY_LABELS.get(strategy, strategy)}
         ax[0, 0].plot(res.t, 1e3 * res.drift[:, 0], **kw)
         ax[1, 0].plot(res.t, 1e3 * res.x[:, -1], **kw)
         if res.current is not None and strategy.startswith("clipped"):
@@ -70,7 +70,7 @@ def plot_damper_loops(histories: dict, record: str, path) -> Path:
     runs = {s: r for s, r in _runs(histories, record).items() if r.f_true is not None}
     fig, ax = _figure(1, 2, size=(10.0, 4.5))
     for strategy, res in runs.items():
-        kw = dict(color=_COLOURS.get(strategy), lw=0.5, label=STRATEGY_LABELS.get(strategy, strategy))
+        kw = {"color": _COLOURS.get(strategy), "lw": 0.5, "label": STRATEGY_LABELS.get(strategy, strategy)}
         v = np.gradient(res.x_true, res.dt)
         ax[0, 0].plot(1e3 * res.x_true, res.f_true / 1e3, **kw)
         ax[0, 1].plot(v, res.f_true / 1e3, **kw)
@@ -186,7 +186,7 @@ def plot_weight_sweep(sweep: dict, path) -> Path:
     for (name, entry), ls in zip(sweep["records"].items(), styles):
         for law, rows in entry.items():
             q = [r["q_drift"] for r in rows]
-            kw = dict(color=_COLOURS[law], ls=ls, marker="o", ms=3, label=f"{name}: {STRATEGY_LABELS[law]}")
+            kw = {"color": _COLOURS[law], "ls": ls, "marker": "o", "ms": 3, "label": f"{name}: {STRATEGY_LABELS[law]}"}
             ax[0, 0].plot(q, [r["normalised_peak_drift"] for r in rows], **kw)
             ax[1, 0].plot(q, [r["law_switches_per_s"] for r in rows], **kw)
     for law, best in sweep["best"].items():
@@ -223,8 +223,8 @@ def plot_oil_column_study(study: dict, ideal: dict, path) -> Path:
             for k, law in enumerate(laws):
                 m = study["records"][name][key][law]
                 xpos = i + (j * len(laws) + k - (len(keys) * len(laws) - 1) / 2) * width
-                kw = dict(width=width, color=_COLOURS[law], alpha=1.0 if j == 0 else 0.5,
-                          label=f"{STRATEGY_LABELS[law]}, oil column x{key}" if i == 0 else None)
+                kw = {"width": width, "color": _COLOURS[law], "alpha": 1.0 if j == 0 else 0.5,
+                          "label": f"{STRATEGY_LABELS[law]}, oil column x{key}" if i == 0 else None}
                 ax[0, 0].bar(xpos, m["normalised_peak_drift"], **kw)
                 ax[1, 0].bar(xpos, m["J2_true"] or np.nan, **kw)
         for law in laws:

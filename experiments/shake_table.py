@@ -23,20 +23,26 @@ from __future__ import annotations
 
 import time
 import tomllib
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Literal, Optional, Union
+from typing import Any, Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from rths.analysis.criteria import nrms, peak_error
 from rths.analysis.response_spectrum import SPECTRUM_BAND_S, spectrum_error
-from rths.controllers.shake_table import (TABLE_CONTROLLERS, TableIdentification, TableMotion,
-                                          desired_motion, identify_table, make_table_controller)
+from rths.controllers.shake_table import (
+    TABLE_CONTROLLERS,
+    TableIdentification,
+    TableMotion,
+    desired_motion,
+    identify_table,
+    make_table_controller,
+)
 from rths.emulator.limits import Limits
-from rths.emulator.shake_table import (PAYLOADS, TABLE_LIMITS, TABLE_PARAMS, TableParams, payload,
-                                       shake_table_setup)
+from rths.emulator.shake_table import PAYLOADS, TABLE_LIMITS, TABLE_PARAMS, TableParams, payload, shake_table_setup
 from rths.errors import UserError
 from rths.structures.ground_motion import GroundMotion, load_record
 
@@ -291,7 +297,7 @@ def _progress_bar(desc: str, total: int):
     bar = tqdm(total=total, desc=desc, unit="sample", unit_scale=True, mininterval=0.5, leave=False)
     state = {"k": 0}
 
-    def update(k: int, n: int) -> None:
+    def update(k: int, n: int) -> None:  # noqa: ARG001 - the caller's signature
         bar.update(k - state["k"])
         state["k"] = k
 
@@ -422,7 +428,7 @@ def _open_can_table(url: str, table: TableParams, seed: int):
 
     from rths.sites.lab.can_setup import open_can_setup
 
-    params = {**{k: v for k, v in asdict(table.actuator).items()},
+    params = {**dict(asdict(table.actuator).items()),
               "me": table.mass, "ce": table.damping, "ke": table.stiffness}
     config = {"seed": seed, "nodes": [{"node_id": 1, "shake_table": True, "params": params,
                                        "stroke": TABLE_LIMITS.stroke, "velocity": TABLE_LIMITS.velocity,
@@ -441,7 +447,7 @@ class _WithoutAccelerometer:
     def reset(self) -> None:
         self.inner.reset()
 
-    def step(self, xd, xm, fm, vd=None, ad=None, am=None):
+    def step(self, xd, xm, fm, vd=None, ad=None, am=None):  # noqa: ARG002 - the interface's signature
         return self.inner.step(xd, xm, fm, vd, ad, am=ad)
 
 
@@ -513,14 +519,14 @@ class _Experimental(BaseModel):
 class _Controller(BaseModel):
     model_config = ConfigDict(extra="forbid")
     name: str = MODEL_BASED
-    baseline: Optional[str] = BASELINE
+    baseline: str | None = BASELINE
     options: dict[str, Any] = Field(default_factory=dict)
 
 
 class _Record(BaseModel):
     model_config = ConfigDict(extra="forbid")
     name: str = "elcentro"
-    scale: Union[float, Literal["auto"]] = "auto"
+    scale: float | Literal["auto"] = "auto"
 
 
 class _Test(BaseModel):
@@ -528,7 +534,7 @@ class _Test(BaseModel):
     name: str
     mode: Literal["lockstep"] = "lockstep"
     rate_hz: float = Field(4096.0, ge=64.0, le=65536.0)
-    duration_s: Optional[float] = Field(None, gt=0, description="keep the first S seconds of the record")
+    duration_s: float | None = Field(None, gt=0, description="keep the first S seconds of the record")
     seed: int = Field(0, ge=0)
     identification_s: float = Field(80.0, ge=10.0)
 
@@ -542,7 +548,7 @@ class ShakeTableDefinition(BaseModel):
     controller: _Controller = Field(default_factory=_Controller)
     record: _Record = Field(default_factory=_Record)
     #: the folder a relative record path is resolved against (the definition's)
-    base_dir: Optional[str] = Field(None, exclude=True)
+    base_dir: str | None = Field(None, exclude=True)
 
     def record_spec(self) -> str:
         """The record: a built-in name, or its file resolved against the definition's folder."""

@@ -10,13 +10,13 @@ from pathlib import Path
 
 import numpy as np
 
-from rths.identification.frequency_response import h1_estimate
 from rths.analysis.plots import _figure, save_figure
+from rths.identification.frequency_response import h1_estimate
 
 __all__ = ["plot_accelerations", "plot_spectra", "plot_frfs", "plot_identifications", "plot_benchmark"]
 
-_STYLE = {"desired": dict(color="k", lw=1.2), "baseline": dict(color="tab:red", lw=0.9),
-          "model_based": dict(color="tab:blue", lw=0.9)}
+_STYLE = {"desired": {"color": "k", "lw": 1.2}, "baseline": {"color": "tab:red", "lw": 0.9},
+          "model_based": {"color": "tab:blue", "lw": 0.9}}
 
 
 def _pair(res, baseline: str, model_based: str):
@@ -62,7 +62,8 @@ def plot_spectra(results: dict, path, *, baseline: str, model_based: str) -> Pat
         a.loglog(want.periods_s, want.sa, label="desired", **_STYLE["desired"])
         a.loglog(got_b.periods_s, got_b.sa, label=f"{baseline} (max {res.metrics[baseline]['spectrum_max_error']:.1f} %)",
                  **_STYLE["baseline"])
-        a.loglog(got_m.periods_s, got_m.sa, "--", label=f"{model_based} (max {res.metrics[model_based]['spectrum_max_error']:.1f} %)",
+        a.loglog(got_m.periods_s, got_m.sa, "--",
+                 label=f"{model_based} (max {res.metrics[model_based]['spectrum_max_error']:.1f} %)",
                  **_STYLE["model_based"])
         a.set_title(f"{name}: PSA, 5 % damping")
         a.set_xlabel("period (s)")
@@ -135,7 +136,7 @@ def plot_benchmark(results: dict, stem, *, baseline: str = "displacement-command
     stem = Path(stem)
     if stem.suffix.lower() == ".png":
         stem = stem.with_suffix("")
-    kw = dict(baseline=baseline, model_based=model_based)
+    kw = {"baseline": baseline, "model_based": model_based}
     return [plot_accelerations(results, f"{stem}_accel.png", **kw),
             plot_spectra(results, f"{stem}_spectra.png", **kw),
             plot_frfs(results, f"{stem}_frf.png", **kw),

@@ -9,8 +9,8 @@ the JSON summary of ``rths benchmark vrths``.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 
@@ -21,6 +21,7 @@ from rths.sites.loop.hybrid import HybridResult, run_hybrid
 from rths.sites.loop.local import LocalSite
 from rths.structures.benchmark import reference_response
 from rths.structures.substructure import IntegratedSubstructure
+
 
 @dataclass
 class CaseResult:

@@ -11,15 +11,15 @@ go this way (otherwise run them one by one).
 from __future__ import annotations
 
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Callable, Sequence
 
 import numpy as np
 
 from rths.controllers.base import Controller
-from rths.structures.benchmark import reference_response
 from rths.emulator import BENCHMARK_PARAMS
 from rths.experiments.vrths import CaseResult
+from rths.structures.benchmark import reference_response
 
 __all__ = ["BenchmarkRun", "BatchOutcome", "run_benchmark_batch", "batch_support"]
 

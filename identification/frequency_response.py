@@ -61,7 +61,7 @@ class FrequencyResponse:
         """Unwrapped phase in degrees, anchored so that the lowest frequency lies in (-180, 180]."""
         return np.degrees(np.unwrap(np.angle(self.response)))
 
-    def band(self, band_hz: tuple[float, float]) -> "FrequencyResponse":
+    def band(self, band_hz: tuple[float, float]) -> FrequencyResponse:
         """The part of the response with ``band_hz[0] <= f <= band_hz[1]``."""
         lo, hi = _check_band(band_hz, "band_hz")
         sel = (self.f_hz >= lo) & (self.f_hz <= hi)
@@ -141,7 +141,7 @@ def h1_estimate(
         )
     if not np.any(u - u.mean()):
         raise ValueError("u is constant: an excitation is needed to estimate a frequency response")
-    kw = dict(fs=fs, window=window, nperseg=nperseg, noverlap=nperseg // 2, detrend="constant")
+    kw = {"fs": fs, "window": window, "nperseg": nperseg, "noverlap": nperseg // 2, "detrend": "constant"}
     f, puy = signal.csd(u, y, **kw)
     _, puu = signal.welch(u, **kw)
     _, coh = signal.coherence(u, y, **kw)

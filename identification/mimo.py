@@ -168,7 +168,7 @@ class MimoFrequencyResponse:
     std: np.ndarray | None = None
     n_averages: int = 0
 
-    def band(self, band_hz: tuple[float, float]) -> "MimoFrequencyResponse":
+    def band(self, band_hz: tuple[float, float]) -> MimoFrequencyResponse:
         """The part with ``band_hz[0] <= f <= band_hz[1]``."""
         lo, hi = _check_band(band_hz, "band_hz")
         sel = (self.f_hz >= lo) & (self.f_hz <= hi)
@@ -603,7 +603,7 @@ class MimoModel:
         """``G(0) = -C A^-1 B``."""
         return -self._c @ np.linalg.solve(self._a, self._b)
 
-    def element(self, i: int, j: int, *, rtol: float = 1e-4) -> "ModelElement":
+    def element(self, i: int, j: int, *, rtol: float = 1e-4) -> ModelElement:
         """Output ``i`` over input ``j`` as a SISO model.
 
         The realisation ``(A, B[:, j], C[i])`` reduced by :func:`balanced_truncation` (states
@@ -632,7 +632,7 @@ class MimoModel:
         return path
 
     @classmethod
-    def load(cls, path) -> "MimoModel":
+    def load(cls, path) -> MimoModel:
         """Read a model file written by :meth:`save`."""
         path = Path(path)
         try:
@@ -761,7 +761,7 @@ def identify_mimo(setup, *, dt: float, amplitude: float = 0.4e-3, band_hz=(0.1, 
     progress : bool
         Show a tqdm bar while the setup runs.
     """
-    n_act = int(getattr(setup, "n_actuators"))
+    n_act = int(setup.n_actuators)
     if n_act < 2:
         raise ValueError("identify_mimo needs a setup with several actuators; for one use "
                          "rths.identification.siso.identify")

@@ -447,7 +447,7 @@ class IdentifiedModel:
         return path
 
     @classmethod
-    def load(cls, path) -> "IdentifiedModel":
+    def load(cls, path) -> IdentifiedModel:
         """Read a model file written by :meth:`save`.
 
         Every field is checked here, so that a bad file fails at load with one line naming the
@@ -599,7 +599,7 @@ def _noise_rms(y: np.ndarray, u: np.ndarray, dt: float, nperseg: int, band_hz) -
     frequencies when the band reaches the Nyquist frequency; RMS = sqrt(density * fs / 2).
     """
     fs = 1.0 / dt
-    kw = dict(fs=fs, nperseg=nperseg, noverlap=nperseg // 2)
+    kw = {"fs": fs, "nperseg": nperseg, "noverlap": nperseg // 2}
     f, pyy = signal.welch(y, **kw)
     _, coh = signal.coherence(u, y, **kw)
     incoherent = (1.0 - coh) * pyy

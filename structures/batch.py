@@ -21,7 +21,7 @@ contiguous ``(R,)`` array.
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 from scipy import linalg

@@ -110,7 +110,7 @@ class GroundMotion:
         """Sampling rate ``1 / dt``."""
         return 1.0 / self.dt
 
-    def scaled(self, factor: float) -> "GroundMotion":
+    def scaled(self, factor: float) -> GroundMotion:
         """The record multiplied by ``factor`` (e.g. the benchmark's 0.4)."""
         f = float(factor)
         if not math.isfinite(f):
@@ -122,7 +122,7 @@ class GroundMotion:
         out = np.interp(np.asarray(t, dtype=float), self.time, self.accel, left=0.0, right=0.0)
         return float(out) if np.ndim(out) == 0 else out
 
-    def resampled(self, rate_hz: float) -> "GroundMotion":
+    def resampled(self, rate_hz: float) -> GroundMotion:
         """The record at ``rate_hz`` by linear interpolation (``numpy.interp``).
 
         The new samples are at ``k / rate_hz`` for ``k = 0 .. floor(duration * rate_hz)``
@@ -136,7 +136,7 @@ class GroundMotion:
         return GroundMotion(1.0 / r, np.interp(t, self.time, self.accel), self.name, self.source,
                             self.scale)
 
-    def padded(self, before_s: float = 0.0, after_s: float = 0.0) -> "GroundMotion":
+    def padded(self, before_s: float = 0.0, after_s: float = 0.0) -> GroundMotion:
         """The record with zeros added before and after (whole samples)."""
         nb, na = (int(round(max(0.0, s) / self.dt)) for s in (before_s, after_s))
         return GroundMotion(self.dt, np.concatenate([np.zeros(nb), self.accel, np.zeros(na)]),

@@ -31,7 +31,7 @@ References
 from __future__ import annotations
 
 import math
-from typing import Sequence, Union
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -182,7 +182,7 @@ class BoucWenStorey:
         return self.alpha * self.k0 + (1 - self.alpha) * self.k0 * self.dy * self.dz_du(self.z, d)
 
 
-Storey = Union[float, BoucWenStorey]
+Storey = float | BoucWenStorey
 
 
 def drift_matrix(n: int) -> np.ndarray:

@@ -48,7 +48,8 @@ from __future__ import annotations
 
 import textwrap
 from abc import ABC, abstractmethod
-from typing import Any, ClassVar, Sequence
+from collections.abc import Sequence
+from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -212,11 +213,11 @@ class Integrator(ABC):
             setattr(self, key, value)
         self._check_params()
 
-    def _check_params(self) -> None:
+    def _check_params(self) -> None:  # noqa: B027 - an optional hook
         """Validate scheme parameters (subclasses raise ValueError naming the field)."""
 
     # ---------------------------------------------------------------- scheme definition
-    def _prepare(self) -> None:
+    def _prepare(self) -> None:  # noqa: B027 - an optional hook
         """Precompute the scheme's matrices (subclasses)."""
 
     def _initial_velocity(self, v0: Array, a0: Array) -> Array:

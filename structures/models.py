@@ -18,8 +18,8 @@ References
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Sequence
 
 import numpy as np
 import scipy.linalg
@@ -68,7 +68,7 @@ def _check_positive_semidefinite(name: str, a: np.ndarray, tol: float = 1e-9) ->
                          f"{lam.min():.4g}); check the signs of its entries")
 
 
-def _require_mass(s: "LinearStructure", what: str) -> None:
+def _require_mass(s: LinearStructure, what: str) -> None:
     if s.allow_massless and np.linalg.matrix_rank(s.M) < s.ndof:
         raise ValueError(f"{what} needs a positive-definite M; this structure has massless "
                          f"DOFs (allow_massless=True), e.g. an embedded experimental part")
@@ -199,16 +199,16 @@ class LinearStructure:
         B = np.vstack([np.zeros((n, Bp.shape[1])), np.linalg.solve(self.M, Bp)])
         return A, B
 
-    def with_damping(self, C: object) -> "LinearStructure":
+    def with_damping(self, C: object) -> LinearStructure:
         """A copy of this structure with damping matrix ``C``."""
         return LinearStructure(self.M, C, self.K, allow_massless=self.allow_massless)
 
-    def __add__(self, other: "LinearStructure") -> "LinearStructure":
+    def __add__(self, other: LinearStructure) -> LinearStructure:
         if not isinstance(other, LinearStructure):
             return NotImplemented
         return _combine(self, other, 1.0)
 
-    def __sub__(self, other: "LinearStructure") -> "LinearStructure":
+    def __sub__(self, other: LinearStructure) -> LinearStructure:
         if not isinstance(other, LinearStructure):
             return NotImplemented
         return _combine(self, other, -1.0)
@@ -289,7 +289,8 @@ def rayleigh_damping(M: object, K: object, zeta: float | Sequence[float],
 def modal_damping(M: object, K: object, zeta: float | Sequence[float]) -> np.ndarray:
     """Classical damping matrix with damping ratio ``zeta_i`` in mode i.
 
-    ``C = Phi^-T diag(2 zeta_i w_i m_i) Phi^-1`` (Chopra 2012, §11.4.3; as the benchmark of Silva et al. 2020 damps its frame), with
+    ``C = Phi^-T diag(2 zeta_i w_i m_i) Phi^-1``
+    (Chopra 2012, §11.4.3; as the benchmark of Silva et al. 2020 damps its frame), with
     ``m_i = phi_i^T M phi_i`` (unity for mass-normalised modes), which equals
     ``M Phi diag(2 zeta_i w_i / m_i) Phi^T M``.
 

@@ -78,9 +78,10 @@ import runpy
 import sys
 import traceback
 import weakref
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterator, Literal, Optional, Sequence
+from typing import Any, Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
@@ -420,7 +421,7 @@ def _script_line(exc: BaseException, script: Path) -> str:
 _owner: weakref.ref | None = None
 
 
-def _claim_domain(sub: "OpenSeesSubstructure") -> None:
+def _claim_domain(sub: OpenSeesSubstructure) -> None:
     global _owner
     live = _owner() if _owner is not None else None
     if live is not None and live is not sub and not live.closed:
@@ -430,7 +431,7 @@ def _claim_domain(sub: "OpenSeesSubstructure") -> None:
     _owner = weakref.ref(sub)
 
 
-def _release_domain(sub: "OpenSeesSubstructure") -> None:
+def _release_domain(sub: OpenSeesSubstructure) -> None:
     global _owner
     if _owner is not None and _owner() is sub:
         _owner = None
@@ -808,7 +809,7 @@ class OpenSeesSubstructure:
             with _captured(echo=False):
                 self._ops.wipe()
 
-    def __enter__(self) -> "OpenSeesSubstructure":
+    def __enter__(self) -> OpenSeesSubstructure:
         return self
 
     def __exit__(self, *exc: Any) -> None:
@@ -896,7 +897,7 @@ class OpenSeesSpec(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     kind: Literal["opensees"] = "opensees"
-    case: Optional[int] = Field(None, ge=1, le=4)
+    case: int | None = Field(None, ge=1, le=4)
     opensees: str = Field(min_length=1)
     interface: list[DofPair] = Field(min_length=1)
     integrator: str | dict[str, Any] | None = None
@@ -924,7 +925,7 @@ class OpenSeesSpec(BaseModel):
         return value
 
     @model_validator(mode="after")
-    def _integrator_known(self) -> "OpenSeesSpec":
+    def _integrator_known(self) -> OpenSeesSpec:
         if self.integrator is not None:
             if "name" not in self.integrator:
                 raise ValueError('integrator needs a name, e.g. {name = "Newmark", gamma = 0.5, '

@@ -151,5 +151,5 @@ class PrescribedTrajectory:
     def reset(self) -> Trial:
         return self._trial(0)
 
-    def step(self, k: int, r) -> Trial:  # noqa: ARG002 - a prescribed trajectory ignores the force
+    def step(self, k: int, r) -> Trial:
         return self._trial(k)

@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import zenoh
 
-from rths.bus.messages import (EVENT, STATUS, Control, Decoder, Trial, encode_control, encode_daq)
+from rths.bus.messages import EVENT, STATUS, Control, Decoder, Trial, encode_control, encode_daq
 from rths.bus.sequence import SequenceChecker
 from rths.bus.zenoh import Inbox, LivelinessWatch, key
 from rths.errors import LinkSilentError, RthsError
@@ -59,7 +59,7 @@ class Policy:
     t0: float = 0.0                 # predicted: wall-clock time of the numerical site's first tick
 
     @classmethod
-    def from_dict(cls, body: dict) -> "Policy":
+    def from_dict(cls, body: dict) -> Policy:
         known = cls.__dataclass_fields__
         return cls(**{k: v for k, v in body.items() if k in known})
 
@@ -84,7 +84,7 @@ class ServeReport:
     events_total: int = 0                          # all of them (every one is in the MCAP events)
     slowdown: float | None = None       # continuous: wall time over simulated time
     clock_t0_unix: float | None = None  # real time: the wall time the lab's clock started (its t = 0)
-    xd: "StepSeries | list" = field(default_factory=list, repr=False)   # the targets executed (received or predicted)
+    xd: StepSeries | list = field(default_factory=list, repr=False)   # the targets executed (received or predicted)
 
     #: late-data transitions kept in :attr:`events` (a half-hour test on a noisy link has tens of thousands)
     MAX_EVENTS = 1000
@@ -186,7 +186,7 @@ class ActorSite:
                                    "max": float(a.max())}
         return rep
 
-    def _serve_lockstep(self, n_steps: int, clock, policy: Policy) -> None:
+    def _serve_lockstep(self, n_steps: int, clock, policy: Policy) -> None:  # noqa: ARG002 - the interface's signature
         rep, local = self._rep, self.local
         one = local.n_actuators == 1
         for k in range(n_steps):
@@ -488,7 +488,8 @@ class ActorSite:
         while data is not None:
             msg = self._decode(data)
             if isinstance(msg, Control) and msg.body.get("command") in ("abort", "stop"):
-                self.stop_reason = f"{msg.body.get('command')} from the coordinator at step {k}: {msg.body.get('reason', '')}".rstrip(": ")
+                why = msg.body.get("reason", "")
+                self.stop_reason = f"{msg.body.get('command')} from the coordinator at step {k}: {why}".rstrip(": ")
                 return True
             if isinstance(msg, Control) and msg.body.get("command") == "inject":   # a dry run's fault
                 from rths.sites.lab.faults import inject_at_site

@@ -13,8 +13,8 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import zenoh
 
@@ -167,7 +167,7 @@ class Coordinator:
         if self.defn.realtime:
             try:
                 policy = self._pre_test_check(answers)
-            except Exception as exc:  # a refused policy (or a check that failed): nothing moved yet
+            except Exception as exc:  # noqa: BLE001 - a refused policy (or a check that failed): nothing moved yet
                 out.state, out.reason = "aborted", str(exc)
                 self.command("abort", reason=out.reason)
                 return out

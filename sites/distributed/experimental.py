@@ -21,9 +21,9 @@ from pathlib import Path
 import numpy as np
 
 from rths.bus.messages import COMMAND, STATUS, Control, Decoder, encode_control
-from rths.bus.zenoh import Inbox, LivelinessWatch, key, open_session
-from rths.errors import LinkSilentError, RthsError, UserError
+from rths.bus.zenoh import Inbox, LivelinessWatch, key
 from rths.config.definition import TestDefinition, digest
+from rths.errors import RthsError
 
 __all__ = ["LabLimits", "emulator_config", "build_setup", "prepare_controller", "check_experimental",
            "serve_experimental", "supervise"]
@@ -134,10 +134,9 @@ def prepare_controller(defn: TestDefinition, setup, run_dir: Path | None = None,
     Returns ``(controller, model_path or None, model or None)``; the identified model is written
     to ``run_dir/model.json``.
     """
-    from rths.controllers.base import CONTROLLERS
+    from rths.controllers.base import CONTROLLERS, design_controller
     from rths.identification.siso import IdentifiedModel
     from rths.sites.lab.identification import identify
-    from rths.controllers.base import design_controller
 
     c = defn.controller
     cls = CONTROLLERS[c.name]
@@ -172,8 +171,8 @@ def supervise(defn: TestDefinition, local):
     import math
 
     from rths.analysis.energy import EnergyIndicator
-    from rths.sites.loop.hybrid import TargetLimits
     from rths.sites.lab.safety import SafetySupervisor, device_watchdog_ms
+    from rths.sites.loop.hybrid import TargetLimits
 
     ex, sf = defn.experimental, defn.safety
     limits = TargetLimits(displacement=ex.stroke_m, velocity=ex.velocity_mps,
@@ -259,7 +258,7 @@ def serve_experimental(defn: TestDefinition, *, listen: list[str], connect: list
                     if isinstance(setup, CanSetup):   # the raw CAN frames of the cyclic path, by step
                         dt_act = defn.actuator_dt    # (the CANopen cycle counter is the step + 1)
                         setup.master.frame_hook = (lambda d, cob, data, k:
-                                                   recorder.log_can(k - 1, (k - 1) * dt_act, cob, data, d))
+                                                   recorder.log_can(k - 1, (k - 1) * dt_act, cob, data, d))  # noqa: B023 - called within this iteration
                 actor = ActorSite(session, test_id, local, watch=watch, dt=defn.actuator_dt, realtime=defn.realtime,
                                   link_timeout=defn.sites.link_timeout_s, recorder=recorder)
                 info = {"state": "accepted", "controller": defn.controller.name,

@@ -11,8 +11,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from rths.sites.loop.hybrid import HybridResult, Lockstep, Periodic, run_hybrid
 from rths.config.definition import TestDefinition
+from rths.sites.loop.hybrid import HybridResult, Lockstep, Periodic, run_hybrid
 
 __all__ = ["run_in_process"]
 
@@ -20,8 +20,8 @@ __all__ = ["run_in_process"]
 def run_in_process(defn: TestDefinition, run_dir: Path | None = None) -> tuple[HybridResult, dict]:
     """Run ``defn`` in this process; return the loop's record and the criteria."""
     from rths.sites.distributed.experimental import build_setup, prepare_controller
-    from rths.sites.loop.local import LocalSite
     from rths.sites.distributed.numerical import build_numerical, criteria
+    from rths.sites.loop.local import LocalSite
 
     model = build_numerical(defn)
     setup = build_setup(defn, spawn_emulator=True)

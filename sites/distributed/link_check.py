@@ -37,9 +37,9 @@ def lab_margin(defn: TestDefinition, model_info: dict | None):
     import copy
 
     from rths.analysis.stability import partition_margin, sampled_lab
+    from rths.controllers.base import design_controller
     from rths.emulator.transfer_system import LinearTransferSystem
     from rths.sites.loop.timescale import ModelPlant
-    from rths.controllers.base import design_controller
     from rths.structures.benchmark import vrths_case
 
     dt = defn.actuator_dt

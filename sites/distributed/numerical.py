@@ -13,18 +13,18 @@ from __future__ import annotations
 import logging
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
 from rths.bus.messages import COMMAND, STATUS, Control, Decoder, encode_control
-from rths.bus.zenoh import Inbox, LivelinessWatch, key, open_session
-from rths.errors import LinkSilentError, UserError
-from rths.sites.loop.hybrid import HybridResult, Lockstep, run_hybrid
+from rths.bus.zenoh import Inbox, LivelinessWatch, key
 from rths.config.definition import TestDefinition, digest
+from rths.errors import LinkSilentError, UserError
 from rths.seams import NumericalSubstructure
+from rths.sites.loop.hybrid import HybridResult, Lockstep, run_hybrid
 
 __all__ = ["NumericalModel", "build_numerical", "load_ground_motion", "serve_numerical"]
 
@@ -117,7 +117,7 @@ def check_numerical(defn: TestDefinition) -> tuple[NumericalModel | None, list[s
         return None, [f"numerical: {exc}"]
 
 
-def criteria(defn: TestDefinition, model: NumericalModel, run: HybridResult) -> dict:
+def criteria(defn: TestDefinition, model: NumericalModel, run: HybridResult) -> dict:  # noqa: ARG001 - the caller's signature
     """The benchmark criteria of a run at the numerical site (``J2_floor`` comes from the lab)."""
     if model.x_reference is None:
         from rths.analysis.criteria import nrms, peak_error, tracking_delay
@@ -245,8 +245,8 @@ def open_recorder(defn, run_dir: Path, site: str, model=None):
     """The site's recorder of a test (``run_dir/SITE.mcap``), with the resolved definition as metadata."""
     import os
 
-    from rths.sites.recording.recorder import ProcessRecorder, Recorder
     from rths.config.definition import dump_toml
+    from rths.sites.recording.recorder import ProcessRecorder, Recorder
 
     # the encoding and writing run in a child process: none of it competes with the loop for the
     # interpreter (bench/recorder_cost.py); RTHS_RECORDER=thread keeps them in a thread of the site
@@ -320,7 +320,6 @@ def _run(defn, model: NumericalModel, session, watch, commands: _Commands, say, 
     site, clock = shadow, Lockstep()
     if policy == "predicted":
         site, clock = _predicted_site(defn, shadow, start, sub.n_steps)
-    n = sub.n_steps
     last = [time.monotonic()]
 
     def progress(k: int, total: int) -> None:
@@ -368,11 +367,11 @@ def _run(defn, model: NumericalModel, session, watch, commands: _Commands, say, 
 
 def _predicted_site(defn, shadow, start: dict, n_steps: int):
     """The Smith predictor's site and the sleeping real-time clock of the ``predicted`` policy."""
-    from rths.identification.siso import IdentifiedModel
-    from rths.sites.loop.hybrid import Periodic
-    from rths.sites.distributed.predicted import PredictedSite
-    from rths.sites.loop.timescale import ModelLab
     from rths.controllers.base import design_controller
+    from rths.identification.siso import IdentifiedModel
+    from rths.sites.distributed.predicted import PredictedSite
+    from rths.sites.loop.hybrid import Periodic
+    from rths.sites.loop.timescale import ModelLab
 
     fields = {"num", "den", "delay_s", "specimen", "band_hz", "noise_rms", "dt", "meta"}
     lab_model = IdentifiedModel(**{k: v for k, v in start["model"].items() if k in fields})

@@ -71,7 +71,7 @@ class PredictedSite:
         self._xd[k] = xd
         self.shadow.set_trial(k, xd, vd, ad, aux)
 
-    def get_daq(self, k: int, deadline: float = NO_DEADLINE):
+    def get_daq(self, k: int, deadline: float = NO_DEADLINE):  # noqa: ARG002 - the interface's signature
         """The model's measurement of step ``k`` and the Smith-corrected force (never waits)."""
         self._take()
         self.shadow.check_link(k)

@@ -6,7 +6,8 @@ Put it between two zenoh peers (peer A listens on ``tcp/127.0.0.1:P1``, the rela
 P2 and forwards to P1, peer B connects to ``tcp/127.0.0.1:P2``) and their traffic crosses a
 link of the profile's statistics, in each direction independently.
 
-- :class:`~rths.bus.link_model.WanProfile` (pydantic, :mod:`rths.bus.link_model`) is one direction's statistics: a delay with normal jitter, a
+- :class:`~rths.bus.link_model.WanProfile` (pydantic, :mod:`rths.bus.link_model`) is one
+  direction's statistics: a delay with normal jitter, a
   mixture of modes (multimodal delay: route changes, queueing regimes), or an empirical sample
   of measured delays; loss (datagram transport only); spikes (the link stalls for ``S`` ms every
   ``T`` s or at given times); a seed.  Loadable from TOML or JSON (:meth:`WanProfile.load`).
@@ -184,14 +185,14 @@ class TcpRelay:
         self.connections = 0
 
     # -- life cycle ----------------------------------------------------------------------------
-    def __enter__(self) -> "TcpRelay":
+    def __enter__(self) -> TcpRelay:
         self.start()
         return self
 
     def __exit__(self, *exc) -> None:
         self.stop()
 
-    def start(self) -> "TcpRelay":
+    def start(self) -> TcpRelay:
         """Listen and forward (returns self; ``port`` is the bound port)."""
         self._running = True
         self.t0 = time.monotonic()
@@ -230,11 +231,12 @@ class TcpRelay:
         with self._lock:
             conns, self._conns = self._conns, []
         for a, b, l1, l2 in conns:
-            l1.close(); l2.close()
+            l1.close()
+            l2.close()
             for s in (a, b):
                 # shutdown first: a reader thread blocked in recv() holds the file, so close()
                 # alone would neither wake it nor tell the peer
-                for op in (lambda: s.shutdown(socket.SHUT_RDWR), s.close):
+                for op in (lambda: s.shutdown(socket.SHUT_RDWR), s.close):  # noqa: B023 - called within this iteration
                     try:
                         op()
                     except OSError:
@@ -253,7 +255,8 @@ class TcpRelay:
             self._stalled = True
             with self._lock:
                 for *_, l1, l2 in self._conns:
-                    l1.stall(True); l2.stall(True)
+                    l1.stall(True)
+                    l2.stall(True)
         if duration_s is not None:
             threading.Timer(float(duration_s), self.restore).start()
 
@@ -266,7 +269,8 @@ class TcpRelay:
             self._stalled = False
             with self._lock:
                 for *_, l1, l2 in self._conns:
-                    l1.stall(False); l2.stall(False)
+                    l1.stall(False)
+                    l2.stall(False)
 
     # -- forwarding ----------------------------------------------------------------------------
     def _accept(self, ls: socket.socket) -> None:
@@ -290,7 +294,8 @@ class TcpRelay:
             to_server = _DelayLine(lambda b, s=server: _send_or_shut(s, b), f"wan-up-{n}", ordered=True)
             to_client = _DelayLine(lambda b, s=client: _send_or_shut(s, b), f"wan-down-{n}", ordered=True)
             if self._stalled:
-                to_server.stall(True); to_client.stall(True)
+                to_server.stall(True)
+                to_client.stall(True)
             with self._lock:
                 self._conns.append((client, server, to_server, to_client))
             self.connections += 1
@@ -345,14 +350,14 @@ class UdpRelay:
         self.t0 = time.monotonic()
         self._sock: socket.socket | None = None
 
-    def __enter__(self) -> "UdpRelay":
+    def __enter__(self) -> UdpRelay:
         self.start()
         return self
 
     def __exit__(self, *exc) -> None:
         self.stop()
 
-    def start(self) -> "UdpRelay":
+    def start(self) -> UdpRelay:
         self.t0 = time.monotonic()
         s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         s.bind((LOCALHOST, self.port))
@@ -368,8 +373,9 @@ class UdpRelay:
         return self
 
     def stop(self) -> None:
-        self._to_target.close(); self._to_client.close()
-        socks = [self._sock] + [c for c in self._clients.values()]
+        self._to_target.close()
+        self._to_client.close()
+        socks = [self._sock] + list(self._clients.values())
         for c in socks:
             if c is not None:
                 try:
@@ -380,7 +386,8 @@ class UdpRelay:
     def cut(self, duration_s: float | None = None) -> None:
         """Drop every datagram (both directions) until :meth:`restore`."""
         self._cut = True
-        self._to_target.clear(); self._to_client.clear()
+        self._to_target.clear()
+        self._to_client.clear()
         if duration_s is not None:
             threading.Timer(float(duration_s), self.restore).start()
 

@@ -18,8 +18,8 @@ from __future__ import annotations
 import logging
 import subprocess
 import time
+from collections.abc import Sequence
 from contextlib import ExitStack
-from typing import Sequence
 
 import numpy as np
 
@@ -133,7 +133,7 @@ class CanSetup:
         self.master.close()
         self._resources.close()
 
-    def __enter__(self) -> "CanSetup":
+    def __enter__(self) -> CanSetup:
         return self
 
     def __exit__(self, *exc) -> None:

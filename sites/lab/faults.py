@@ -61,7 +61,8 @@ __all__ = ["Injection", "parse_injection", "SCENARIOS", "Injector", "DelayedComm
 log = logging.getLogger(__name__)
 
 SCENARIOS = ("kill:numerical", "kill:experimental", "kill:emulator", "kill:recorder", "stop:numerical",
-             "stop:experimental", "stop:emulator", "stop:recorder", "cut:link", "spike:link", "can:drop", "can:corrupt", "can:flood", "can:reboot",
+             "stop:experimental", "stop:emulator", "stop:recorder", "cut:link", "spike:link", "can:drop",
+                 "can:corrupt", "can:flood", "can:reboot",
              "can:silence", "diverge")
 #: how long ``cut:link`` keeps the link cut (s)
 CUT_S = 1.0
@@ -294,7 +295,7 @@ class Injector:
     error: str | None = None
     stopped: list = field(default_factory=list)
 
-    def start(self) -> "Injector":
+    def start(self) -> Injector:
         self._done = threading.Event()
         self._thread = threading.Thread(target=self._run, name="rths-inject", daemon=True)
         self._thread.start()

@@ -13,8 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from rths.controllers.basic import NoCompensation
-from rths.identification.siso import (IdentificationResult, IdentifiedModel, excitation,
-                                             identify_from_record)
+from rths.identification.siso import IdentificationResult, IdentifiedModel, excitation, identify_from_record
 from rths.sites.loop.hybrid import TargetLimits, run_hybrid
 from rths.sites.loop.local import LocalSite
 from rths.structures.substructure import PrescribedTrajectory
@@ -24,8 +23,8 @@ __all__ = ["run_excitation", "identify", "identify_benchmark_plant", "BENCHMARK_
 #: the excitation and fit that identify the benchmark plant: band-limited white noise of 0.4 mm
 #: RMS over 0.1-100 Hz for 40 s, a 5-pole, no-zero model over 0.25-80 Hz (the structure of the
 #: benchmark plant, Silva et al. 2020)
-BENCHMARK_IDENTIFICATION = dict(signal_kind="blwn", amplitude=0.4e-3, band_hz=(0.1, 100.0),
-                                duration_s=40.0, orders=(0, 5), fit_band_hz=(0.25, 80.0))
+BENCHMARK_IDENTIFICATION = {"signal_kind": "blwn", "amplitude": 0.4e-3, "band_hz": (0.1, 100.0),
+                                "duration_s": 40.0, "orders": (0, 5), "fit_band_hz": (0.25, 80.0)}
 
 
 def run_excitation(setup, u, dt: float, *, progress: bool = False, aux=None) -> tuple[np.ndarray, np.ndarray]:

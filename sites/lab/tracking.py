@@ -18,8 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from rths.analysis.criteria import nrms, peak_error, tracking_delay
-from rths.identification.frequency_response import (FrequencyResponse, equivalent_delay, sine_response,
-                                              tracking_response)
+from rths.identification.frequency_response import FrequencyResponse, equivalent_delay, sine_response, tracking_response
 from rths.sites.loop.hybrid import HybridResult, run_hybrid
 from rths.sites.loop.local import LocalSite
 from rths.structures.substructure import PrescribedTrajectory

@@ -25,8 +25,8 @@ only the runs named in ``keep`` keep their whole history (a :class:`HybridResult
 from __future__ import annotations
 
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Callable, Sequence
 
 import numpy as np
 
@@ -84,7 +84,7 @@ class _Record:
         z = lambda *shape: np.zeros((chunk, *shape, runs))  # noqa: E731
         self.xd, self.xm, self.xt, self.ft = z(), z(), z(), z()
         self.xh, self.xr = z(ndof), z(ndof)
-        self.keep = np.array(sorted(set(int(r) for r in keep)), dtype=np.intp)
+        self.keep = np.array(sorted({int(r) for r in keep}), dtype=np.intp)
         if self.keep.size:
             self.fm, self.u = z(), z()
             self.kept = {name: [] for name in ("xd", "xm", "fm", "u", "xh", "xt", "ft")}

@@ -29,9 +29,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from rths.bus.link_model import LinkChannel, WanProfile
 from rths.analysis.criteria import evaluate
 from rths.analysis.stability import link_stats
+from rths.bus.link_model import LinkChannel, WanProfile
 from rths.sites.loop.hybrid import UNSTABLE_DISPLACEMENT
 from rths.sites.loop.timescale import ContinuousTimeAdvance, DelayEstimator, JitterBuffer, RealTimeTargets, SmithPredictor
 
@@ -295,7 +295,9 @@ def simulate_continuous(numerical, setup, controller, up: WanProfile, down: WanP
                 nxt = numerical.step(i + 1, fm - (m_r * g.acceleration + c_r * g.velocity if rate_forces else 0.0))
                 pending = (ch_up.delivery(at_num + compute_s), nxt[0])
         u = controller.step(cmd, xm, fm)
-        rec["xd"].append(cmd); rec["xm"].append(xm); rec["fm"].append(fm)
+        rec["xd"].append(cmd)
+        rec["xm"].append(xm)
+        rec["fm"].append(fm)
         xm, fm = setup.step(u)
         if setup.void:
             reason = setup.void_reason

@@ -8,7 +8,8 @@ process, or a :class:`~rths.sites.lab.can_setup.CanSetup` whose nodes sit behind
 A setup whose step is split across a wire (``split_step``: a CAN setup) gets the command of step
 ``k + 1`` as soon as its inputs exist, right after the measurement of step ``k`` (when the trial
 of ``k + 1`` is already in, as the hybrid loop arranges): in real time the RPDO set-point is then
-on the wire before the tick, and only SYNC goes at the tick.  The controller sees the same inputs in the same order either way, so results do not depend
+on the wire before the tick, and only SYNC goes at the tick.
+The controller sees the same inputs in the same order either way, so results do not depend
 on the setup.
 """
 

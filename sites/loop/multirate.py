@@ -13,7 +13,8 @@ This module runs that loop in process and deterministically, with the arrival of
 step is instantaneous).  It is event-driven like a distributed test: when the generator reaches
 target ``i``, the numerical substructure takes the latest measured force and computes target
 ``i + 1``.  With ``ratio = 1`` and no delay this is exactly the single-rate lockstep loop
-(:func:`rths.sites.loop.hybrid.run_hybrid` with a ``LocalSite`` and the ``Lockstep`` clock): same timing convention (the force measured at the end
+(:func:`rths.sites.loop.hybrid.run_hybrid` with a ``LocalSite`` and the ``Lockstep`` clock):
+same timing convention (the force measured at the end
 of the previous period advances the integrator), same numbers to the last bit.
 
 References
@@ -159,7 +160,10 @@ def run_multirate(numerical, setup, controller, ratio: int, *, order: int = 2,
                 progress(i, n)
         xd = cmd[0]
         u = controller.step(xd, xm, fm, cmd[1], cmd[2]) if wants_derivatives else controller.step(xd, xm, fm)
-        rec["xd"].append(xd); rec["xm"].append(xm); rec["fm"].append(fm); rec["u"].append(u)
+        rec["xd"].append(xd)
+        rec["xm"].append(xm)
+        rec["fm"].append(fm)
+        rec["u"].append(u)
         if has_truth:
             rec["err"].append(xm - setup.true_x if j else zero)
             rec["tf"].append(setup.true_f if j else zero)

@@ -47,8 +47,8 @@ from __future__ import annotations
 import heapq
 import math
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
 
@@ -97,7 +97,7 @@ class JitterBuffer:
         self.reset()
 
     @classmethod
-    def from_link(cls, stats, margin_s: float = 0.002) -> "JitterBuffer":
+    def from_link(cls, stats, margin_s: float = 0.002) -> JitterBuffer:
         """Playout = the link's one-way p99 plus ``margin_s`` (``stats``: a LinkStats of one-way delays)."""
         return cls(stats.p99_s + _positive(margin_s, "margin_s", allow_zero=True))
 

@@ -127,7 +127,7 @@ class LiveView:
         self._channels.clear()
         self.server.stop()
 
-    def __enter__(self) -> "LiveView":
+    def __enter__(self) -> LiveView:
         return self
 
     def __exit__(self, *exc) -> None:
@@ -142,7 +142,7 @@ class WireTap:
     spins); the sites' own loops are untouched.
     """
 
-    def __init__(self, session, test_id: str, live: "LiveView", dt: float) -> None:
+    def __init__(self, session, test_id: str, live: LiveView, dt: float) -> None:
         import foxglove
 
         from rths.bus.messages import Daq, Decoder, Trial

@@ -496,7 +496,7 @@ class Recorder:
     def _resume(self) -> None:
         """End a ``stop`` fault (the writer thread only checks the flag)."""
 
-    def __enter__(self) -> "Recorder":
+    def __enter__(self) -> Recorder:
         return self
 
     def __exit__(self, *exc) -> None:

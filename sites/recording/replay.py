@@ -58,7 +58,8 @@ def read_messages(path, streams=None) -> list[Message]:
 
     ``streams``: keep only these stream names (the topic's last part).
     """
-    from mcap.records import Channel, Chunk, Message as McapMessage, Schema
+    from mcap.records import Channel, Chunk, Schema
+    from mcap.records import Message as McapMessage
     from mcap.stream_reader import StreamReader, breakup_chunk
 
     path = Path(path)
@@ -85,13 +86,13 @@ def read_messages(path, streams=None) -> list[Message]:
                 if isinstance(r, Chunk):
                     try:
                         recs = breakup_chunk(r, validate_crc=True)
-                    except Exception:  # a damaged chunk: skip it
+                    except Exception:  # noqa: BLE001 - a damaged chunk: skip it
                         continue
                     for inner in recs:
                         take(inner)
                 else:
                     take(r)
-        except Exception:  # no footer: everything up to the last complete record is kept
+        except Exception:  # noqa: BLE001 - no footer: everything up to the last complete record is kept
             pass
     out.sort(key=lambda m: m.log_time)   # stable: messages of one time keep their file order
     return out

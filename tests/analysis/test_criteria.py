@@ -12,8 +12,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from rths.analysis.criteria import (J1_MAX_LAG, evaluate, nrms, peak_error, signed_tracking_delay,
-                                    tracking_delay)
+from rths.analysis.criteria import J1_MAX_LAG, evaluate, nrms, peak_error, signed_tracking_delay, tracking_delay
 
 DT = 1 / 4096
 

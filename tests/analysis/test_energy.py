@@ -6,8 +6,14 @@ import math
 import numpy as np
 import pytest
 
-from rths.analysis.energy import (DISSIPATIVE_THRESHOLD, EnergyIndicator, critical_loss_factor, interface_energy,
-                                  pure_delay_energy_per_cycle, pure_delay_loss_factor)
+from rths.analysis.energy import (
+    DISSIPATIVE_THRESHOLD,
+    EnergyIndicator,
+    critical_loss_factor,
+    interface_energy,
+    pure_delay_energy_per_cycle,
+    pure_delay_loss_factor,
+)
 
 DT = 1 / 4096
 
@@ -186,9 +192,8 @@ def test_critical_loss_factor_matches_the_exact_delay_stability_boundary(zeta, s
 
 
 def test_benchmark_critical_loss_factors_lie_above_the_default_threshold():
-    from rths.structures.benchmark import vrths_case
-
     from rths.emulator import BENCHMARK_PARAMS as P
+    from rths.structures.benchmark import vrths_case
 
     for case, expected in ((1, 0.51), (3, 0.31)):
         ref = vrths_case(case).partition.reference

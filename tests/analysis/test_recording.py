@@ -6,8 +6,7 @@ import json
 import numpy as np
 import pytest
 
-from rths.analysis.recording import (criteria_from_recording, loop_arrays, merge_sites, read_recording,
-                                     read_site)
+from rths.analysis.recording import criteria_from_recording, loop_arrays, merge_sites, read_recording, read_site
 from rths.sites.recording.recorder import Recorder, record_run
 from rths.structures.ground_motion import GroundMotion, elcentro
 

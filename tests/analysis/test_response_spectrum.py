@@ -4,8 +4,13 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from rths.analysis.response_spectrum import (_relative_displacement, nigam_jennings, response_spectrum, spectrum_error,
-                                             spectrum_periods)
+from rths.analysis.response_spectrum import (
+    _relative_displacement,
+    nigam_jennings,
+    response_spectrum,
+    spectrum_error,
+    spectrum_periods,
+)
 
 
 def sdof_lsim(a, dt, period, zeta):

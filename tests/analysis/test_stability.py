@@ -9,9 +9,22 @@ import numpy as np
 import pytest
 
 from rths.analysis.stability import (
-    LinkStats, PolicyRefused, check_policy, critical_delay, discrete_critical_delay, ideal_lab, link_stats,
-    partition_margin, plant_lab, recommend_policy, sampled_lab, sdof_critical_delay, sdof_critical_delay_approx,
-    smith_loop, vrths_margin)
+    LinkStats,
+    PolicyRefused,
+    check_policy,
+    critical_delay,
+    discrete_critical_delay,
+    ideal_lab,
+    link_stats,
+    partition_margin,
+    plant_lab,
+    recommend_policy,
+    sampled_lab,
+    sdof_critical_delay,
+    sdof_critical_delay_approx,
+    smith_loop,
+    vrths_margin,
+)
 from rths.structures.models import LinearStructure
 
 DT = 1 / 4096
@@ -124,9 +137,9 @@ def _lockstep_growth(delay, seconds=8.0):
     from rths.emulator.setup import benchmark_setup
     from rths.sites.loop.hybrid import run_hybrid
     from rths.sites.loop.local import LocalSite
-    from rths.structures.substructure import IntegratedSubstructure
     from rths.structures.benchmark import vrths_case
     from rths.structures.integrators import make_integrator
+    from rths.structures.substructure import IntegratedSubstructure
 
     class Late:
         uses_trial_derivatives = False

@@ -5,7 +5,6 @@ import pytest
 
 from rths.bus.can import DEFAULT_UDP_GROUP, DEFAULT_UDP_PORT, open_bus, parse_bus_url
 
-
 TRANSPORTS = [pytest.param("virtual"), pytest.param("udp"), pytest.param("vcan", marks=pytest.mark.vcan)]
 
 

@@ -5,8 +5,20 @@ import struct
 import pytest
 
 from rths.bus.canopen_proto import (
-    ABORT, Emcy, NmtCommand, NmtState, Obj, ObjectStore, PdoCodec, SdoServer, check_node_id,
-    decode_heartbeat, encode_heartbeat, encode_nmt, encode_sync, eds_path,
+    ABORT,
+    Emcy,
+    NmtCommand,
+    NmtState,
+    Obj,
+    ObjectStore,
+    PdoCodec,
+    SdoServer,
+    check_node_id,
+    decode_heartbeat,
+    eds_path,
+    encode_heartbeat,
+    encode_nmt,
+    encode_sync,
 )
 
 

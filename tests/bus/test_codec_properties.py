@@ -4,7 +4,6 @@ and the bus URL parser.  Malformed input is answered (an SDO abort), rejected wi
 runs at most a few hundred examples, the file in a few seconds."""
 
 import ipaddress
-import math
 import struct
 
 import pytest
@@ -12,8 +11,7 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from rths.bus.can import DEFAULT_UDP_GROUP, DEFAULT_UDP_PORT, parse_bus_url
-from rths.bus.canopen_proto import (ABORT, Emcy, ObjectStore, PdoCodec, SdoAbort, SdoServer, decode_heartbeat,
-                                    eds_path)
+from rths.bus.canopen_proto import ABORT, Emcy, ObjectStore, PdoCodec, SdoAbort, SdoServer, decode_heartbeat, eds_path
 from rths.errors import UserError
 
 FAST = settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -228,7 +226,8 @@ def test_bus_url_parser_accepts_or_explains(url):
 def test_interface_local_udp_urls_round_trip(group, port):
     parsed = parse_bus_url(f"udp:{group}@{port}")
     assert (parsed.channel, parsed.port) == (str(ipaddress.IPv6Address(group)), port)
-    assert parse_bus_url(f"udp:[{group}]@{port}") == parsed.__class__(f"udp:[{group}]@{port}", *([parsed.interface, parsed.channel, port]))
+    url = f"udp:[{group}]@{port}"
+    assert parse_bus_url(url) == parsed.__class__(url, *([parsed.interface, parsed.channel, port]))
 
 
 def test_udp_default():

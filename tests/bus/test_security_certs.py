@@ -14,8 +14,16 @@ import pytest
 from cryptography import x509
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
-from rths.bus.security import (SITES, SiteFiles, access_control_config, certs_main, create_test_ca, key_prefix,
-                               load_test_ca, tls_config)
+from rths.bus.security import (
+    SITES,
+    SiteFiles,
+    access_control_config,
+    certs_main,
+    create_test_ca,
+    key_prefix,
+    load_test_ca,
+    tls_config,
+)
 from rths.errors import UserError
 
 
@@ -42,7 +50,7 @@ def test_files_and_modes(out):
 def test_certificate_contents(out):
     ca = _cert(out / "ca" / "ca.pem")
     assert ca.extensions.get_extension_for_class(x509.BasicConstraints).value.ca
-    now = dt.datetime.now(dt.timezone.utc)
+    now = dt.datetime.now(dt.UTC)
     assert ca.not_valid_before_utc <= now <= ca.not_valid_after_utc
     assert abs((ca.not_valid_after_utc - now) - dt.timedelta(days=7)) < dt.timedelta(minutes=5)
     for site in SITES:
@@ -96,7 +104,7 @@ def _handshake(server_files: SiteFiles, client_files: SiteFiles, host: str = "12
 
 
 def _cn(peercert):
-    return [v for rdn in peercert["subject"] for k, v in rdn if k == "commonName"][0]
+    return next(v for rdn in peercert["subject"] for k, v in rdn if k == "commonName")
 
 
 @pytest.mark.parametrize("host", ["127.0.0.1", "localhost"])

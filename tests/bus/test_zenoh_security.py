@@ -12,8 +12,7 @@ import time
 import pytest
 import zenoh
 
-from rths.bus.security import (SiteFiles, access_control_config, apply_config, certs_main, check_connected,
-                               probe_tls, tls_config)
+from rths.bus.security import SiteFiles, access_control_config, apply_config, certs_main, check_connected, probe_tls, tls_config
 from rths.errors import LinkSilentError, UserError
 
 TEST = "t1"

@@ -7,8 +7,8 @@ import sys
 import control as ct
 import numpy as np
 
-from rths.identification.siso import IdentifiedModel
 from rths.cli import main
+from rths.identification.siso import IdentifiedModel
 
 
 def true_frf(f):

@@ -5,8 +5,8 @@ import json
 import numpy as np
 import pytest
 
-from rths.controllers.base import make_controller
 from rths.cli import main
+from rths.controllers.base import make_controller
 from rths.sites.lab.tracking import run_tracking, tracking_metrics, trajectory
 
 DT = 1.0 / 4096
@@ -22,7 +22,8 @@ def test_uncompensated_sine_shows_the_plant_delay():
     assert 23.0 < m["delay_ms"] < 26.0
     assert 23.5 < m["sine_delay_ms"] < 25.5  # phase delay 25.0 ms at 1 Hz, 22.7 ms at 5 Hz
     assert abs(m["sine_magnitude_db"]) < 0.5
-    # NRMS of a pure delay tau on a sine: 2 sin(pi f tau) (the delay rule: NRMS of a delay tau on a sine is 2 sin(pi f tau)), plus noise
+    # NRMS of a pure delay tau on a sine: 2 sin(pi f tau)
+    # (the delay rule: NRMS of a delay tau on a sine is 2 sin(pi f tau)), plus noise
     tau = m["delay_ms"] * 1e-3
     assert m["nrms_percent"] == pytest.approx(100 * 2 * np.sin(np.pi * 2.0 * tau), rel=0.1)
 
@@ -51,8 +52,8 @@ def test_model_based_fffb_tracks_the_truth_within_the_goal(tmp_path):
     actuator displacement and the signed sub-sample delay are what the controller achieved.
     """
     from rths.analysis.criteria import nrms, signed_tracking_delay
-    from rths.sites.lab.identification import identify_benchmark_plant
     from rths.emulator.setup import benchmark_setup
+    from rths.sites.lab.identification import identify_benchmark_plant
 
     model = identify_benchmark_plant(dt=DT, seed=2)
     traj = trajectory("chirp", dt=DT, amplitude=1e-3, band_hz=(0.2, 15.0), duration_s=8.0)

@@ -11,12 +11,12 @@ import pytest
 from scipy import signal
 
 from rths.controllers.base import make_controller
-from rths.sites.lab.identification import identify
 from rths.controllers.model_based import _fir_from_backward, design_lqg, inverse_coefficients
+from rths.sites.lab.identification import identify
 
 DT = 1.0 / 4096
-REF = dict(a1b0=2.1283e13, a2=4.2297e6, a3=3.3, b1=425.0, b2=9.9976e4, me=29.13, ke=1.19e6, gain=1.0261)
-SIGMA = dict(a3=1.3, b1=3.3, b2=3.3e3, ke=5e4)
+REF = {"a1b0": 2.1283e13, "a2": 4.2297e6, "a3": 3.3, "b1": 425.0, "b2": 9.9976e4, "me": 29.13, "ke": 1.19e6, "gain": 1.0261}
+SIGMA = {"a3": 1.3, "b1": 3.3, "b2": 3.3e3, "ke": 5e4}
 
 
 def true_plant(**changes):

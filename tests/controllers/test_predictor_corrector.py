@@ -25,7 +25,9 @@ def drive(pc: PredictorCorrector, f, n_steps: int, delay_ticks, x0=None):
         elif wait > 0:
             wait -= 1
         c = pc.step(new)
-        cmds.append(c); times.append(pc.sim_time_steps); modes.append(pc.mode)
+        cmds.append(c)
+        times.append(pc.sim_time_steps)
+        modes.append(pc.mode)
         if pc.target_reached:
             i = pc.step_index
             if i >= n_steps:
@@ -135,12 +137,16 @@ def test_ratio_one_returns_the_targets_bit_for_bit():
 def test_hold_waits_indefinitely_and_never_skips_targets():
     pc = PredictorCorrector(4, order=1, extrapolation_limit=0.5)
     pc.reset(0.0)
-    pc.step(1.0); pc.step(); pc.step(); pc.step()  # reaches 1.0
+    pc.step(1.0)
+    pc.step()
+    pc.step()
+    pc.step()  # reaches 1.0
     assert pc.target_reached and pc.command == 1.0
     held = [pc.step() for _ in range(20)]  # extrapolates 2 periods (to phase 0.5), then holds
     assert held[1] == pytest.approx(1.5) and set(held[2:]) == {1.5}
     assert pc.mode == "hold" and pc.sim_time_steps == pytest.approx(1.5)
-    pc.push(2.0); pc.push(3.0)  # two targets at once: both executed, in order
+    pc.push(2.0)
+    pc.push(3.0)  # two targets at once: both executed, in order
     seq = [pc.step() for _ in range(6)]
     assert seq == pytest.approx([1.75, 2.0, 2.25, 2.5, 2.75, 3.0]) and seq[1] == 2.0 and seq[-1] == 3.0
     assert pc.step_index == 3 and pc.pending == 0

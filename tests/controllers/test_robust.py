@@ -8,9 +8,9 @@ true displacement the frequency-domain prediction must match).
 import numpy as np
 import pytest
 
-from rths.identification.siso import IdentifiedModel
 from rths.controllers.robust import physical_parameters, predicted_tracking_error, uncertainty_set
 from rths.emulator import BENCHMARK_PARAMS
+from rths.identification.siso import IdentifiedModel
 
 DT = 1 / 4096
 
@@ -45,10 +45,10 @@ def test_a_model_without_the_benchmark_structure_is_refused():
 
 def test_prediction_matches_the_real_loop():
     """Fixed model-based-fffb on a perturbed plant: predicted J2_true vs the benchmark run's."""
-    from rths.sites.lab.identification import identify_benchmark_plant
-    from rths.emulator import perturbed_set
     from rths.controllers.base import design_controller
+    from rths.emulator import perturbed_set
     from rths.experiments.vrths import run_case
+    from rths.sites.lab.identification import identify_benchmark_plant
     from rths.structures.ground_motion import GroundMotion, elcentro
 
     gm = elcentro().scaled(0.4)

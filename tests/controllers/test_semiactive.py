@@ -9,9 +9,17 @@ import numpy as np
 import pytest
 from scipy import linalg
 
-from rths.controllers.semiactive import (ClippedOptimal, CommandShaping, InverseDamperForce, PassiveOff,
-                                         PassiveOn, clip_current, design_clipped_optimal,
-                                         design_desired_force, structure_measurements)
+from rths.controllers.semiactive import (
+    ClippedOptimal,
+    CommandShaping,
+    InverseDamperForce,
+    PassiveOff,
+    PassiveOn,
+    clip_current,
+    design_clipped_optimal,
+    design_desired_force,
+    structure_measurements,
+)
 from rths.emulator.damper_transfer_system import MRDamperTransferSystem
 from rths.emulator.mr_damper import LARGE_SCALE_DAMPER, CurrentDriver, MRDamper
 from rths.structures.models import shear_building

@@ -10,10 +10,16 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from rths.identification.siso import IdentifiedModel
-from rths.controllers.shake_table import (_BACKWARD, MultiMetricBlend, TableFeedforward,
-                                          desired_motion, identify_table, make_table_controller)
+from rths.controllers.shake_table import (
+    _BACKWARD,
+    MultiMetricBlend,
+    TableFeedforward,
+    desired_motion,
+    identify_table,
+    make_table_controller,
+)
 from rths.emulator.shake_table import make_shake_table, shake_table_setup
+from rths.identification.siso import IdentifiedModel
 
 DT = 1 / 4096
 

@@ -8,7 +8,16 @@ import numpy as np
 import pytest
 
 from rths.bus.canopen_proto import (
-    CW_D, CW_H, CW_M, CW_R, ControlMode, DeviceState, Emcy, NmtState, Obj, status_state,
+    CW_D,
+    CW_H,
+    CW_M,
+    CW_R,
+    ControlMode,
+    DeviceState,
+    Emcy,
+    NmtState,
+    Obj,
+    status_state,
 )
 from rths.emulator.can_node import CanNode
 from rths.emulator.transfer_system import BENCHMARK_PARAMS as P
@@ -89,7 +98,7 @@ def test_stroke_limit_gives_fault_hold_and_emcy(node):
     # hold set-point latched at the measured position; the node holds there
     assert node.command(7e-3) == pytest.approx(7.1e-3)
     # the TPDOs of that cycle carry the fault state
-    tpdo1 = [d for cob, d in frames if cob == 0x181][0]
+    tpdo1 = next(d for cob, d in frames if cob == 0x181)
     assert status_state(struct.unpack("<iHH", tpdo1)[2]) == DeviceState.FAULT_HOLD
     # reset the fault with R: EMCY 0x0000 and HOLD
     _sdo_write(node, Obj.CONTROL_WORD, CW_D | CW_H | CW_R, "H")

@@ -3,9 +3,8 @@ frames addressed to it (NMT, SDO, RPDO, of any length and content), interleaved 
 duties, is answered, counted, aborted or ignored; it never raises, and whatever it sends is a
 valid CAN frame.  Bounded for CI (a few hundred sequences, a few seconds)."""
 
-import struct
-
 import functools
+import struct
 
 import pytest
 from hypothesis import HealthCheck, given, settings

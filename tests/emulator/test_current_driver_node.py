@@ -10,8 +10,16 @@ import pytest
 
 from rths.bus.can import open_bus
 from rths.bus.canopen_proto import SYNC_ID, Emcy, NmtState
-from rths.bus.current_driver_proto import (STATUS_AT_LIMIT, STATUS_CLIPPED, STATUS_ENABLED, STATUS_FAULT,
-                                           DriverObj, current_driver_eds_path, decode_actual, encode_setpoint)
+from rths.bus.current_driver_proto import (
+    STATUS_AT_LIMIT,
+    STATUS_CLIPPED,
+    STATUS_ENABLED,
+    STATUS_FAULT,
+    DriverObj,
+    current_driver_eds_path,
+    decode_actual,
+    encode_setpoint,
+)
 from rths.emulator.current_driver_node import CurrentDriverNode
 from rths.emulator.damper_transfer_system import MRDamperTransferSystem
 from rths.emulator.mr_damper import CurrentDriver

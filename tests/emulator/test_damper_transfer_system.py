@@ -6,9 +6,14 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from rths.emulator import PhysicalTransferSystem, Specimen
-from rths.emulator.damper_transfer_system import (LARGE_SCALE_ACTUATOR, LARGE_SCALE_MOVING_MASS,
-                                                  LARGE_SCALE_ACTUATOR_TF, MRDamperTransferSystem, _rates,
-                                                  large_scale_actuator)
+from rths.emulator.damper_transfer_system import (
+    LARGE_SCALE_ACTUATOR,
+    LARGE_SCALE_ACTUATOR_TF,
+    LARGE_SCALE_MOVING_MASS,
+    MRDamperTransferSystem,
+    _rates,
+    large_scale_actuator,
+)
 from rths.emulator.mr_damper import LARGE_SCALE_DAMPER, LARGE_SCALE_DRIVER
 from rths.emulator.transfer_system import TransferSystem
 
@@ -136,7 +141,7 @@ def test_coupled_integration_matches_solve_ivp():
     for uk in u:
         for _ in range(substeps):
             iv = min(max(kp * (g * uk - s[3]), -c[14]), c[14])
-            sol = solve_ivp(lambda t, y: _rates(*y, iv, damper, c)[:7], (0.0, h), s, method="LSODA",
+            sol = solve_ivp(lambda t, y: _rates(*y, iv, damper, c)[:7], (0.0, h), s, method="LSODA",  # noqa: B023 - called within this iteration
                             rtol=1e-12, atol=1e-15)
             s = sol.y[:, -1]
         x_ref.append(s[3])

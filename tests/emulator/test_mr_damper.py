@@ -6,8 +6,16 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from rths.emulator.mr_damper import (LAB_DAMPER, LARGE_SCALE_DAMPER, LARGE_SCALE_DRIVER, CurrentDriver,
-                                     MRDamper, MRDamperParams, Polynomial, Saturating)
+from rths.emulator.mr_damper import (
+    LAB_DAMPER,
+    LARGE_SCALE_DAMPER,
+    LARGE_SCALE_DRIVER,
+    CurrentDriver,
+    MRDamper,
+    MRDamperParams,
+    Polynomial,
+    Saturating,
+)
 
 DT = 1 / 1024
 

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from rths.emulator import (DISPLACEMENT_M_PER_V, FORCE_N_PER_V, BandLimitedNoise, Converter)
+from rths.emulator import DISPLACEMENT_M_PER_V, FORCE_N_PER_V, BandLimitedNoise, Converter
 
 
 def test_lsb_of_benchmark_converters():

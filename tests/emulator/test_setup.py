@@ -3,8 +3,16 @@
 import numpy as np
 import pytest
 
-from rths.emulator import (BENCHMARK_PARAMS, BandLimitedNoise, Converter, EmulatedSetup, Limits,
-                           LinearTransferSystem, PhysicalTransferSystem, benchmark_setup)
+from rths.emulator import (
+    BENCHMARK_PARAMS,
+    BandLimitedNoise,
+    Converter,
+    EmulatedSetup,
+    Limits,
+    LinearTransferSystem,
+    PhysicalTransferSystem,
+    benchmark_setup,
+)
 
 DT = 1 / 4096
 LSB_X = 2 * 3.8 / 2 ** 18 * 7.89e-3

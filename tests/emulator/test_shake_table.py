@@ -13,9 +13,19 @@ import pytest
 from scipy import integrate, signal
 
 from rths.emulator.setup import benchmark_setup
-from rths.emulator.shake_table import (ACCEL_NOISE_RMS, TABLE_PARAMS, LinearPayload, LinearShakeTable,
-                                       TableParams, YieldingShakeTable, make_shake_table, payload,
-                                       shake_table_setup, two_storey_building, yielding_storey)
+from rths.emulator.shake_table import (
+    ACCEL_NOISE_RMS,
+    TABLE_PARAMS,
+    LinearPayload,
+    LinearShakeTable,
+    TableParams,
+    YieldingShakeTable,
+    make_shake_table,
+    payload,
+    shake_table_setup,
+    two_storey_building,
+    yielding_storey,
+)
 
 DT = 1 / 4096
 
@@ -53,8 +63,10 @@ def lsim_table(table, pay, u):
     A = np.column_stack([rates(e, 0.0)[0] for e in np.eye(ns)])
     B = rates(np.zeros(ns), 1.0)[0][:, None]
     Ca = np.array([rates(e, 0.0)[1] for e in np.eye(ns)])[None, :]
-    Cx = np.zeros((1, ns)); Cx[0, 3] = 1
-    Cf = np.zeros((1, ns)); Cf[0, 2] = 1
+    Cx = np.zeros((1, ns))
+    Cx[0, 3] = 1
+    Cf = np.zeros((1, ns))
+    Cf[0, 2] = 1
     sys = signal.StateSpace(A, B, np.vstack([Cx, Cf, Ca]), np.zeros((3, 1)))
     t = np.arange(u.size + 1) * DT
     _, y, _ = signal.lsim(sys, np.append(u, u[-1]), t, interp=False)

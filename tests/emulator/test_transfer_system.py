@@ -6,9 +6,15 @@ import control as ct
 import numpy as np
 import pytest
 
-from rths.emulator import (BENCHMARK_PARAMS, PHYSICAL_ACTUATOR, LinearTransferSystem,
-                           PhysicalTransferSystem, ServoHydraulicActuator, ServoHydraulicParams,
-                           Specimen)
+from rths.emulator import (
+    BENCHMARK_PARAMS,
+    PHYSICAL_ACTUATOR,
+    LinearTransferSystem,
+    PhysicalTransferSystem,
+    ServoHydraulicActuator,
+    ServoHydraulicParams,
+    Specimen,
+)
 
 DT = 1 / 4096
 P = BENCHMARK_PARAMS

@@ -3,8 +3,8 @@ same criteria as the in-process run, within converter resolution (|delta J2| < 0
 
 import pytest
 
-from rths.sites.lab.can_setup import open_can_setup
 from rths.experiments.vrths import run_case
+from rths.sites.lab.can_setup import open_can_setup
 from rths.structures.ground_motion import GroundMotion, elcentro
 
 
@@ -34,8 +34,8 @@ def test_criteria_over_can_match_in_process(record, kind, bus_url):
 
 def test_the_floor_of_nodes_started_elsewhere_is_unknown(record, bus_url):
     """Nodes this setup did not start (another host, real devices): their noise is not ours to replay."""
-    from rths.emulator.host import EmulatorHost
     from rths.bus.can import open_bus
+    from rths.emulator.host import EmulatorHost
 
     url = bus_url("virtual", "elsewhere")
     with open_bus(url) as bus:

@@ -76,8 +76,8 @@ def test_one_worker_equals_two_workers_equals_this_process(record_file, in_proce
 
 
 def test_each_run_equals_its_serial_run(record_file, in_process):
-    from rths.emulator import BENCHMARK_PARAMS, perturbed_set
     from rths.controllers.base import design_controller
+    from rths.emulator import BENCHMARK_PARAMS, perturbed_set
     from rths.experiments.vrths import run_case
     from rths.structures.ground_motion import load_record
 

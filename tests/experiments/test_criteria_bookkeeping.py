@@ -18,8 +18,7 @@ import pytest
 from rths.analysis.criteria import nrms, signed_tracking_delay
 from rths.emulator import BENCHMARK_PARAMS
 from rths.emulator.limits import Limits
-from rths.emulator.sensors import (DISPLACEMENT_M_PER_V, FORCE_N_PER_V, FULL_SCALE_V, BandLimitedNoise,
-                                   Converter)
+from rths.emulator.sensors import DISPLACEMENT_M_PER_V, FORCE_N_PER_V, FULL_SCALE_V, BandLimitedNoise, Converter
 from rths.emulator.setup import EmulatedSetup
 from rths.emulator.transfer_system import LinearTransferSystem
 from rths.experiments.vrths import run_benchmark, run_case

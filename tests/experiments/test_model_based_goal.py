@@ -24,8 +24,8 @@ DT = 1 / 4096
 def campaign():
     if not DATA.exists():
         pytest.skip(f"benchmark ground motions not found at {DATA} (../shared/data is not in the repo)")
-    from rths.emulator import BENCHMARK_PARAMS, perturbed_set
     from rths.controllers.base import design_controller
+    from rths.emulator import BENCHMARK_PARAMS, perturbed_set
     from rths.experiments.vrths import identify_nominal, run_case
     from rths.structures.ground_motion import read_csv
 

@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 
 import rths.experiments.mr_damper as mr
-from rths.sites.lab.can_setup import open_can_setup
 from rths.emulator.host import HostConfig, load_host_config, stop_process
+from rths.sites.lab.can_setup import open_can_setup
 from rths.structures.ground_motion import GroundMotion, elcentro
 
 DT = 1 / mr.RATE_HZ

@@ -8,11 +8,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rths.errors import UserError
 from rths.cli import main
+from rths.config.definition import load_test, parse_test
+from rths.errors import UserError
 from rths.experiments import experiment_kind
 from rths.experiments import mr_damper as mr
-from rths.config.definition import load_test, parse_test
 from rths.structures.ground_motion import GroundMotion, load_record
 
 EXAMPLE = Path(__file__).parents[2] / "examples" / "mr_damper_sites.toml"

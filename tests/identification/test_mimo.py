@@ -4,8 +4,8 @@ import control
 import numpy as np
 import pytest
 
-from rths.identification import mimo as mi
 from rths.experiments.multi_actuator import MultiActuatorTest
+from rths.identification import mimo as mi
 
 # each file identifies the three-actuator lab once (about 10-40 s on a loaded 2-core machine)
 pytestmark = pytest.mark.slow

@@ -23,7 +23,7 @@ from rths.identification.siso import (
 from rths.sites.lab.identification import identify
 
 DT = 1.0 / 4096
-REF = dict(a1b0=2.1283e13, a2=4.2297e6, a3=3.3, b1=425.0, b2=9.9976e4, me=29.13, ke=1.19e6, gain=1.0261)
+REF = {"a1b0": 2.1283e13, "a2": 4.2297e6, "a3": 3.3, "b1": 425.0, "b2": 9.9976e4, "me": 29.13, "ke": 1.19e6, "gain": 1.0261}
 
 
 def reference_plant(p=REF):

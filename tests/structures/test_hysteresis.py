@@ -181,8 +181,10 @@ def test_mdof_split_reproduces_coupled_ode():
     m, k0, alpha, dy, k2 = 500.0, 2e6, 0.1, 1e-3, 1.5e6
     b = HystereticShearBuilding([m, m], [BoucWenStorey(k0, alpha, dy, n=1), k2], zeta=0.02)
     M, C, K = b.M, b.C, b.K_lin
-    ag = lambda t: 6.0 * np.sin(2 * np.pi * 2.0 * t)  # m/s^2
-    p = lambda t: -M @ np.ones(2) * ag(t)
+    def ag(t):
+        return 6.0 * np.sin(2 * np.pi * 2.0 * t)  # m/s^2
+    def p(t):
+        return -M @ np.ones(2) * ag(t)
 
     def rhs(t, y):
         x, v, z = y[:2], y[2:4], y[4]

@@ -105,7 +105,7 @@ def test_state_space_reproduces_step_with_python_control(name):
     ({"K_exp": np.zeros((2, 2))}, "K_exp"),
 ])
 def test_bad_matrices_and_dt(kwargs, field):
-    args = dict(M=np.eye(3), C=np.zeros((3, 3)), K=np.eye(3), dt=0.01)
+    args = {"M": np.eye(3), "C": np.zeros((3, 3)), "K": np.eye(3), "dt": 0.01}
     args.update(kwargs)
     with pytest.raises(ValueError, match=field):
         make_integrator("cdm", args.pop("M"), args.pop("C"), args.pop("K"), args.pop("dt"),

@@ -261,7 +261,7 @@ def test_cdm_stability_limit_is_omega_dt_2(cli):
 def test_cdm_rst_damped_stability_limit_follows_its_amplification_matrix():
     """With damping the explicit velocity lowers the limit below 2 (1.81 at 5 %)."""
     zeta = 0.05
-    radius = lambda Om: max(abs(np.linalg.eigvals(_cdm_rst_amplification(Om, zeta))))  # noqa
+    radius = lambda Om: max(abs(np.linalg.eigvals(_cdm_rst_amplification(Om, zeta))))  # noqa: E731
     assert radius(1.79) <= 1.0 < radius(1.83)
     for Om, stable in ((1.79, True), (1.83, False)):
         it = make_integrator("cdm-rst", 1.0, 2 * zeta, 1.0, Om)

@@ -5,8 +5,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from rths.structures.models import (LinearStructure, modal_damping, rayleigh_damping,
-                                    shear_building, shear_building_stiffness)
+from rths.structures.models import LinearStructure, modal_damping, rayleigh_damping, shear_building, shear_building_stiffness
 
 
 def test_sdof_frequency_and_mass_normalised_mode():

@@ -28,12 +28,11 @@ except UserError as exc:  # CI installs openseespy and libblas3/liblapack3; a us
 import scipy.linalg
 import scipy.signal
 
+from rths.seams import NumericalSubstructure
 from rths.structures.benchmark import vrths_case
 from rths.structures.ground_motion import elcentro
 from rths.structures.integrators import make_integrator
-from rths.structures.opensees import (OpenSeesAnalysisError, OpenSeesSubstructure,
-                                      opensees_integrator, opensees_substructure)
-from rths.seams import NumericalSubstructure
+from rths.structures.opensees import OpenSeesAnalysisError, OpenSeesSubstructure, opensees_integrator, opensees_substructure
 from rths.structures.substructure import IntegratedSubstructure
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
@@ -388,8 +387,8 @@ def test_case1_in_opensees_over_the_can_wire(kind, bus_url):
 def _from_definition(path: Path, **kw):
     """The OpenSees substructure of a test definition, built as the numerical site builds it
     (rths.sites.distributed.numerical), with the specimen's mass from the definition's plant."""
-    from rths.sites.distributed.numerical import load_ground_motion
     from rths.config.definition import load_test
+    from rths.sites.distributed.numerical import load_ground_motion
 
     defn = load_test(path)
     spec = defn.structure.model_dump(by_alias=True, exclude_none=True)

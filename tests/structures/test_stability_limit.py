@@ -10,8 +10,7 @@ import numpy as np
 import pytest
 from scipy.linalg import eigh
 
-from rths.structures.integrators import (INTEGRATORS, check_stability, make_integrator,
-                                         stability_limit)
+from rths.structures.integrators import INTEGRATORS, check_stability, make_integrator, stability_limit
 
 M = np.diag([1000.0, 1000.0, 1000.0])
 K = np.array([[2.6054883879604e7, -2.3133938877108e7, 5.937035463339e6],

@@ -15,8 +15,8 @@ import pytest
 
 from rths.bus.zenoh import free_port
 from rths.cli import main
-from rths.sites.distributed.inprocess import run_in_process
 from rths.config.definition import load_test
+from rths.sites.distributed.inprocess import run_in_process
 
 SHORT = """
 [test]
@@ -104,7 +104,7 @@ def test_over_can_the_criteria_match_within_the_pdo_resolution(tmp_path):
     can = rec.sites["experimental"].streams["can"]
     steps = summary["loop"]["steps"]
     assert len(can["k"]) >= 4 * steps   # RPDO, SYNC, TPDO1, TPDO2 per step
-    assert {0x080, 0x201, 0x181, 0x281} <= set(int(i) for i in can["id"])
+    assert {0x080, 0x201, 0x181, 0x281} <= {int(i) for i in can["id"]}
     again = analyze(Path(summary["run_dir"]))["criteria"]
     assert again["J2"] == pytest.approx(summary["criteria"]["J2"], rel=1e-9)
     assert again["J2_floor"] == pytest.approx(summary["criteria"]["J2_floor"], rel=1e-12)
@@ -178,7 +178,8 @@ def test_sites_started_by_hand_find_each_other(tmp_path):
 
 def test_bad_test_definitions_are_one_line_and_exit_2(tmp_path, rths_user_error):
     bad = tmp_path / "bad.toml"
-    bad.write_text('[test]\nname = "x"\nrate_hz = 3\n[controller]\nname = "nope"\n[experimental]\nsetup = "can"\nbus = "udp:ff15::1@1"\ncolour = 1\n')
+    bad.write_text('[test]\nname = "x"\nrate_hz = 3\n[controller]\nname = "nope"\n'
+                   '[experimental]\nsetup = "can"\nbus = "udp:ff15::1@1"\ncolour = 1\n')
     err = rths_user_error("run", "--check", str(bad))
     assert "test.rate_hz" in err and "controller.name" in err
     bad.write_text("[test\n")

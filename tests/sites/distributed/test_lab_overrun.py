@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from rths.analysis.lti import benchmark_plant
+from rths.config.definition import default_test
 from rths.controllers.base import make_controller
 from rths.identification.siso import IdentifiedModel
 from rths.sites.distributed.actor import _bridge_targets
-from rths.config.definition import default_test
 
 DT = 1.0 / 1024
 V = 0.02   # m/s

@@ -12,9 +12,9 @@ import pytest
 
 from rths.bus.security import certs_main, security_config
 from rths.bus.zenoh import free_port, open_session
-from rths.errors import LinkSilentError, UserError
 from rths.cli import main
 from rths.config.definition import load_test
+from rths.errors import LinkSilentError, UserError
 
 SECURE = """
 [test]

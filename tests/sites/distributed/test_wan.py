@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from rths.errors import UserError
 from rths.bus.link_model import LinkChannel, WanProfile, WanSpike
+from rths.errors import UserError
 from rths.sites.distributed.wan import TcpRelay, UdpRelay
 
 MSG = struct.Struct("<qq")  # sequence number, send time (ns, CLOCK_MONOTONIC: shared by local processes)
@@ -242,10 +242,13 @@ def test_tcp_relay_both_directions_and_cut_restore():
     prof = WanProfile(delay_ms=15.0, distribution="constant")
     with TcpRelay(0, echo.getsockname()[1], prof) as relay:
         c = socket.create_connection(("127.0.0.1", relay.port))
-        t = time.monotonic(); c.sendall(b"x"); assert c.recv(1) == b"x"
+        t = time.monotonic()
+        c.sendall(b"x")
+        assert c.recv(1) == b"x"
         assert 0.029 < time.monotonic() - t < 0.045
         relay.cut("stall")
-        t = time.monotonic(); c.sendall(b"y")
+        t = time.monotonic()
+        c.sendall(b"y")
         time.sleep(0.1)
         relay.restore()
         assert c.recv(1) == b"y" and time.monotonic() - t > 0.1
@@ -256,8 +259,10 @@ def test_tcp_relay_both_directions_and_cut_restore():
             socket.create_connection(("127.0.0.1", relay.port), timeout=1.0)
         relay.restore()
         c2 = socket.create_connection(("127.0.0.1", relay.port))
-        c2.sendall(b"z"); assert c2.recv(1) == b"z"
-        c.close(); c2.close()
+        c2.sendall(b"z")
+        assert c2.recv(1) == b"z"
+        c.close()
+        c2.close()
     echo.close()
 
 
@@ -321,7 +326,7 @@ def _udp_measurement():
                 out.append((time.monotonic_ns() - sent) / 1e6)
                 if seqs_out is not None:
                     seqs_out.append(seq)
-        except socket.timeout:
+        except TimeoutError:
             pass
 
     with UdpRelay(0, sinks[0].getsockname()[1], prof) as relay, \
@@ -449,9 +454,11 @@ def test_relay_process_forwards_and_stops_on_sigterm():
         port = int(line[1].rsplit(":", 1)[1])
         c = socket.create_connection(("127.0.0.1", port))
         conn, _ = echo.accept()
-        t = time.monotonic(); c.sendall(b"ping")
+        t = time.monotonic()
+        c.sendall(b"ping")
         assert conn.recv(4) == b"ping" and time.monotonic() - t > 0.009
-        c.close(); conn.close()
+        c.close()
+        conn.close()
         proc.send_signal(signal.SIGTERM)
         assert proc.wait(timeout=10) == 0
     finally:

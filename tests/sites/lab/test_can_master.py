@@ -9,13 +9,13 @@ import numpy as np
 import pytest
 
 from rths.bus.can import BusRecorder, open_bus, replay
-from rths.bus.canopen_proto import Emcy, Obj, PdoCodec, eds_path, ObjectStore
-from rths.emulator import benchmark_setup
-from rths.emulator.sensors import DISPLACEMENT_M_PER_V, FORCE_N_PER_V
 from rths.bus.canopen_master import CanMaster
+from rths.bus.canopen_proto import Emcy, Obj, ObjectStore, PdoCodec, eds_path
+from rths.emulator import benchmark_setup
+from rths.emulator.host import spawn_emulator, stop_process
+from rths.emulator.sensors import DISPLACEMENT_M_PER_V, FORCE_N_PER_V
 from rths.errors import LinkSilentError
 from rths.sites.lab.can_setup import open_can_setup
-from rths.emulator.host import spawn_emulator, stop_process
 
 LSB_X = 2 * 3.8 * DISPLACEMENT_M_PER_V / 2**18
 LSB_F = 2 * 3.8 * FORCE_N_PER_V / 2**18
@@ -123,7 +123,7 @@ def test_sigterm_sends_final_emcy_and_stopped_heartbeat(bus_url):
             proc.send_signal(signal.SIGTERM)
             frames = []
             end = time.monotonic() + 10
-            while time.monotonic() < end and proc.poll() is None or len(frames) < 2:
+            while (time.monotonic() < end and proc.poll() is None) or len(frames) < 2:
                 msg = bus.recv(0.1)
                 if msg is not None and msg.arbitration_id in (0x81, 0x701):
                     frames.append((msg.arbitration_id, bytes(msg.data)))

@@ -12,16 +12,16 @@ import numpy as np
 import pytest
 
 from rths.analysis.energy import EnergyIndicator
+from rths.config.definition import parse_test
 from rths.controllers.base import CONTROLLERS
 from rths.emulator import BENCHMARK_PARAMS
 from rths.emulator.limits import Limits
 from rths.emulator.setup import benchmark_setup
 from rths.errors import UserError
 from rths.sites.lab.faults import DelayedCommand, parse_injection
+from rths.sites.lab.safety import SafetySupervisor, device_watchdog_ms, soft_stop
 from rths.sites.loop.hybrid import TargetLimits
 from rths.sites.loop.local import LocalSite
-from rths.sites.lab.safety import SafetySupervisor, device_watchdog_ms, soft_stop
-from rths.config.definition import parse_test
 
 DT = 1 / 1024
 

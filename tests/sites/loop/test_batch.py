@@ -21,10 +21,9 @@ import pytest
 
 from rths.analysis.batch_criteria import RunningCriteria
 from rths.analysis.criteria import evaluate
-from rths.controllers.base import CONTROLLERS, Controller, available
+from rths.controllers.base import CONTROLLERS, Controller, available, design_controller
 from rths.emulator import BENCHMARK_PARAMS, perturbed_set
 from rths.emulator.sensors import DISPLACEMENT_M_PER_V, FORCE_N_PER_V, BandLimitedNoise, Converter
-from rths.controllers.base import design_controller
 from rths.experiments.vrths import run_case
 from rths.experiments.vrths_batch import BenchmarkRun, run_benchmark_batch
 from rths.structures.ground_motion import GroundMotion, elcentro
@@ -154,9 +153,8 @@ def test_batched_substructure_equals_integrated_substructure(scheme):
 
 
 def test_batched_reference_equals_exact_response(record):
-    from rths.structures.benchmark import reference_response
     from rths.structures.batch import BatchGroundMotion, BatchReference
-    from rths.structures.benchmark import vrths_case
+    from rths.structures.benchmark import reference_response, vrths_case
 
     ag = record.resampled(4096.0).accel
     params = [BENCHMARK_PARAMS, *perturbed_set(BENCHMARK_PARAMS, 2, 5)]
@@ -270,12 +268,12 @@ def test_a_void_plant_stops_contributing_and_the_others_go_on(record, model):
 
 
 def test_a_rejected_target_ends_its_run_as_the_single_loop_does(record, model):
+    from rths.controllers.batch import batch_controller
     from rths.emulator.batch import BatchSetup
+    from rths.experiments.vrths import default_setup
     from rths.sites.loop.batch import run_batched
     from rths.sites.loop.hybrid import TargetLimits, run_hybrid
     from rths.sites.loop.local import LocalSite
-    from rths.experiments.vrths import default_setup
-    from rths.controllers.batch import batch_controller
     from rths.structures.batch import BatchGroundMotion, BatchSubstructure
     from rths.structures.benchmark import vrths_case
     from rths.structures.integrators import make_integrator
@@ -303,7 +301,7 @@ def test_a_rejected_target_ends_its_run_as_the_single_loop_does(record, model):
 def test_benchmark_with_perturbed_plants_batches_with_the_same_json(record, model):
     from rths.experiments.vrths import run_benchmark
 
-    kw = dict(record_name="elcentro-2.5s", scale=1.0, cases=(1, 2), perturbed=2, seed=3, model=model)
+    kw = {"record_name": "elcentro-2.5s", "scale": 1.0, "cases": (1, 2), "perturbed": 2, "seed": 3, "model": model}
     nominal_b, nominal_s = {}, {}
     a = run_benchmark("model-based-fffb", record, batch=True, nominal_results=nominal_b, **kw)
     b = run_benchmark("model-based-fffb", record, batch=False, nominal_results=nominal_s, **kw)

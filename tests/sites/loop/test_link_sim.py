@@ -9,16 +9,15 @@ import pytest
 
 from rths.analysis.criteria import evaluate
 from rths.analysis.stability import vrths_margin
+from rths.bus.link_model import WanProfile
 from rths.controllers import make_controller
 from rths.emulator import BENCHMARK_PARAMS
 from rths.emulator.setup import benchmark_setup
-from rths.sites.loop.link_sim import continuous_pace, probe_round_trip, simulate_continuous, simulate_predicted, simulate_realtime
 from rths.sites.loop.hybrid import run_hybrid
+from rths.sites.loop.link_sim import continuous_pace, probe_round_trip, simulate_continuous, simulate_predicted, simulate_realtime
 from rths.sites.loop.local import LocalSite
 from rths.sites.loop.timescale import ModelLab
-from rths.structures.benchmark import reference_response
-from rths.bus.link_model import WanProfile
-from rths.structures.benchmark import vrths_case
+from rths.structures.benchmark import reference_response, vrths_case
 from rths.structures.ground_motion import elcentro
 from rths.structures.integrators import make_integrator
 from rths.structures.substructure import IntegratedSubstructure
@@ -115,8 +114,10 @@ def test_continuous_completes_over_a_long_link_and_reports_its_slowdown(model):
     pace = continuous_pace(rtt.p99_s, ratio * DT, DT)
     num, ag16 = _numerical(seconds, ratio, "cr")
     sp = model.specimen
-    M = num.integrator.M.copy(); M[0, 0] += sp["m"]
-    C = num.integrator.C.copy(); C[0, 0] += sp["c"]
+    M = num.integrator.M.copy()
+    M[0, 0] += sp["m"]
+    C = num.integrator.C.copy()
+    C[0, 0] += sp["c"]
     num = IntegratedSubstructure(make_integrator("cr", M, C, num.integrator.K, ratio * DT), num.load, CASE.Gamma)
     run = simulate_continuous(num, benchmark_setup(dt=DT, seed=0), ctrl, up, down, pace, rate_forces=(sp["m"], sp["c"]))
     assert not run.void

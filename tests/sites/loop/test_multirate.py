@@ -7,15 +7,14 @@ from collections import deque
 import numpy as np
 import pytest
 
+from rths.analysis.criteria import evaluate
 from rths.controllers import make_controller
 from rths.emulator import BENCHMARK_PARAMS
 from rths.emulator.setup import benchmark_setup
-from rths.analysis.criteria import evaluate
 from rths.sites.loop.hybrid import run_hybrid
 from rths.sites.loop.local import LocalSite
 from rths.sites.loop.multirate import run_multirate
-from rths.structures.benchmark import reference_response
-from rths.structures.benchmark import vrths_case
+from rths.structures.benchmark import reference_response, vrths_case
 from rths.structures.ground_motion import elcentro
 from rths.structures.integrators import make_integrator
 from rths.structures.substructure import IntegratedSubstructure

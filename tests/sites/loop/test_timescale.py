@@ -8,8 +8,18 @@ import pytest
 
 from rths.analysis.stability import critical_delay, ideal_lab, smith_loop
 from rths.sites.loop.timescale import (
-    ABORTED, EXTRAPOLATING, HOLDING, ON_TIME, ContinuousTimeAdvance, DelayEstimator, JitterBuffer, LateDataMonitor,
-    ModelLab, RealTimeTargets, SmithPredictor)
+    ABORTED,
+    EXTRAPOLATING,
+    HOLDING,
+    ON_TIME,
+    ContinuousTimeAdvance,
+    DelayEstimator,
+    JitterBuffer,
+    LateDataMonitor,
+    ModelLab,
+    RealTimeTargets,
+    SmithPredictor,
+)
 from rths.structures.models import LinearStructure
 
 DT = 1 / 1024
@@ -57,7 +67,8 @@ def test_jitter_buffer_counts_late_and_the_latest_wins():
     ks = sorted(rel, key=lambda k: (rel[k], k))
     assert all(a < b for a, b in zip(ks, ks[1:]))
     b = JitterBuffer(0.0)
-    b.push(5, "five", 0.0, 0.0); b.push(4, "four", 0.0, 0.0)
+    b.push(5, "five", 0.0, 0.0)
+    b.push(4, "four", 0.0, 0.0)
     assert b.pop(0.0) == (5, "five") and b.dropped == 1
     assert not b.push(3, "old", 0.0, 0.0) and not b.push(5, "dup", 0.0, 0.0)
 
@@ -173,8 +184,9 @@ def test_model_lab_matches_the_emulated_plant(benchmark_plant_tf):
     """ModelLab on a model whose transfer function is the benchmark plant's (python-control, from
     the block diagram) reproduces the emulator's exact ZOH plant, force included."""
     from rths.controllers import make_controller
+    from rths.emulator.transfer_system import BENCHMARK_PARAMS as P
+    from rths.emulator.transfer_system import LinearTransferSystem
     from rths.identification.siso import IdentifiedModel
-    from rths.emulator.transfer_system import BENCHMARK_PARAMS as P, LinearTransferSystem
 
     tf = benchmark_plant_tf
     num, den = np.ravel(tf.num[0][0]), np.ravel(tf.den[0][0])
@@ -267,9 +279,12 @@ def test_targets_each_a_step_late_are_followed_to_third_order_with_their_rates()
     command's own velocity and acceleration go with it.  (Treating each late target as a rejoin
     after a hold made a staircase of the command and voided a soak.)"""
     period, amp, w = 1 / 1024, 2e-3, 2 * np.pi * 3.0
-    x = lambda k: amp * np.sin(w * k * period)
-    v = lambda k: amp * w * np.cos(w * k * period)
-    a = lambda k: -amp * w * w * np.sin(w * k * period)
+    def x(k):
+        return amp * np.sin(w * k * period)
+    def v(k):
+        return amp * w * np.cos(w * k * period)
+    def a(k):
+        return -amp * w * w * np.sin(w * k * period)
     rt = RealTimeTargets(period, extrapolate_s=0.01, hold_s=0.1)
     rt.reset(0.0)
     err = []
@@ -326,9 +341,12 @@ def test_after_a_hold_late_targets_rejoin_with_a_continuous_velocity():
     on-time one (they once made the command jump), and the rejoin starts from the hold's own
     velocity, so the command's velocity does not jump, and the rates it reports are its own."""
     period, amp, w = 1 / 1024, 2e-3, 2 * np.pi * 3.0
-    x = lambda k: amp * np.sin(w * k * period)
-    v = lambda k: amp * w * np.cos(w * k * period)
-    a = lambda k: -amp * w * w * np.sin(w * k * period)
+    def x(k):
+        return amp * np.sin(w * k * period)
+    def v(k):
+        return amp * w * np.cos(w * k * period)
+    def a(k):
+        return -amp * w * w * np.sin(w * k * period)
     rt = RealTimeTargets(period, extrapolate_s=0.01, hold_s=1.0, rejoin_s=0.02, rejoin_mps=0.05)
     rt.reset(0.0)
     cmd, vel = [], []

@@ -8,7 +8,6 @@ import struct
 import threading
 import time
 
-import numpy as np
 import pytest
 
 from rths.sites.recording.live import LAYOUT_PATH, SUBPROTOCOLS, LiveView, layout
@@ -28,7 +27,7 @@ async def _client(url, want_topics, min_each=3, timeout=15.0):
         while time.monotonic() < deadline:
             try:
                 m = await asyncio.wait_for(ws.recv(), max(0.05, deadline - time.monotonic()))
-            except asyncio.TimeoutError:
+            except TimeoutError:
                 break
             if isinstance(m, str):
                 j = json.loads(m)

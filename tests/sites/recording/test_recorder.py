@@ -55,7 +55,7 @@ def test_every_channel_is_read_back_by_the_mcap_library_with_its_json_schema(tmp
             assert json.loads(schema.data) == SCHEMAS[stream]
             assert schema.name == SCHEMAS[stream]["title"]
         msgs = {}
-        for schema, ch, m in reader.iter_messages():
+        for _schema, ch, m in reader.iter_messages():
             msgs.setdefault(ch.topic.rsplit("/", 1)[1], []).append(json.loads(m.data))
         meta = {m.name: m.metadata for m in reader.iter_metadata()}
         atts = {a.name: (a.media_type, a.data) for a in reader.iter_attachments()}
@@ -193,7 +193,7 @@ def _kill_after(tmp_path, path, design: str, steps: int) -> tuple[int, int]:
 def test_a_writer_killed_with_sigkill_leaves_its_complete_chunks(tmp_path):
     path = tmp_path / "killed.mcap"
     k_seen, _ = _kill_after(tmp_path, path, "Recorder", 2048)   # two seconds of recording
-    with pytest.raises(Exception):      # no footer: the summary-based reader refuses the file
+    with pytest.raises(Exception):      # noqa: B017 - no footer: the summary-based reader refuses the file
         with open(path, "rb") as f:
             list(make_reader(f).iter_messages())
     s = read_site(path)

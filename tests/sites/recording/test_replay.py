@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from rths.sites.recording.recorder import Recorder
-from rths.sites.recording.replay import key_for, read_messages, replay, replay_main, add_replay_arguments, session_config
+from rths.sites.recording.replay import add_replay_arguments, key_for, read_messages, replay, replay_main, session_config
 
 zenoh = pytest.importorskip("zenoh")
 
