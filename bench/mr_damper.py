@@ -41,7 +41,7 @@ from pathlib import Path
 import numpy as np
 
 from rths.experiments import mr_damper as mr
-from rths.experiments.mr_damper_plots import plot_all
+from rths.experiments.mr_damper.plots import plot_all
 
 HERE = Path(__file__).resolve().parent
 DEFAULT_DIR = Path("/work/shared/data/vrths-benchmark")

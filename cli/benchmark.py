@@ -62,8 +62,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     v.add_argument("--plot", metavar="PNG", help="plot tracking and hybrid-vs-reference response of the nominal runs")
     v.add_argument("--quiet", action="store_true", help="no progress bar (it shows only on a terminal anyway)")
     v.set_defaults(func=run)
+    from rths.cli.mr_damper import add_benchmark_parser as add_mr_damper
     from rths.experiments import multi_actuator, shake_table
-    from rths.experiments.mr_damper import add_benchmark_parser as add_mr_damper
 
     add_mr_damper(bsub)
     t = bsub.add_parser("shake-table", help="shake-table acceleration tracking (Phillips & Spencer 2011, ch. 8)",

@@ -32,6 +32,10 @@ The damper's current command enters through :meth:`MRDamperTransferSystem.set_cu
 :mod:`rths.emulator.current_driver_node`).  All states, including the damper's ``z``, ``y``,
 are integrated together with classical RK4 at ``substeps`` sub-steps per sample; the coil
 current follows the driver's exact first-order solution.
+
+:func:`damper_setup` is the emulated large-scale setup around it (D/A, sensors, A/D, limits), the
+lab of the MR damper experiments (:mod:`rths.experiments.mr_damper`) in process and behind the
+CAN wire (:mod:`rths.emulator.host`, ``plant = "mr_damper"``).
 """
 
 from __future__ import annotations
@@ -40,12 +44,16 @@ import math
 
 import numpy as np
 
+from .limits import Limits
 from .mr_damper import LARGE_SCALE_DAMPER, LARGE_SCALE_DRIVER, CurrentDriver, MRDamperParams
+from .sensors import BandLimitedNoise, Converter
 from .servo import ServoHydraulicActuator
+from .setup import EmulatedSetup
 from .transfer_system import ServoHydraulicParams, TransferSystem, _check_dt
 
-__all__ = ["MRDamperTransferSystem", "LARGE_SCALE_ACTUATOR", "LARGE_SCALE_ACTUATOR_PARAMS", "large_scale_actuator",
-           "LARGE_SCALE_MOVING_MASS", "LARGE_SCALE_ACTUATOR_TF"]
+__all__ = ["MRDamperTransferSystem", "damper_setup", "DAMPER_LIMITS", "NOISE_RMS_X", "NOISE_RMS_F",
+           "LARGE_SCALE_ACTUATOR", "LARGE_SCALE_ACTUATOR_PARAMS", "large_scale_actuator", "LARGE_SCALE_MOVING_MASS",
+           "LARGE_SCALE_ACTUATOR_TF"]
 
 #: Moving mass of piston, rod, load cell, clevis and damper rod (kg).
 LARGE_SCALE_MOVING_MASS = 80.0
@@ -298,3 +306,31 @@ def _rates(xv, vv, pl, x, v, z, y, iv, damper, c):
     fd = c1 * yd + k1 * (x - x0)
     return (vv, w2 * (ksv * iv - xv) - two_zw * vv, cp * (q - ap * v - cl * pl), v,
             (ap * pl - fd) / m, zd, yd, fd)
+
+
+#: Limits of the large actuator: 300 mm stroke, 0.8 m/s, 250 kN (its capacity is 252 kN).
+DAMPER_LIMITS = Limits(stroke=0.15, velocity=0.8, force=2.5e5)
+
+#: Sensor noise of the large-scale setup (RMS at the loop rate): 0.05 mm, 150 N.
+NOISE_RMS_X, NOISE_RMS_F = 5e-5, 150.0
+
+def damper_setup(dt: float = 1.0 / 1024, seed=0, *, noise: bool = True, quantize: bool = True,
+                 damper: MRDamperParams = LARGE_SCALE_DAMPER, driver: CurrentDriver = LARGE_SCALE_DRIVER,
+                 substeps: int = 8, limits: Limits = DAMPER_LIMITS,
+                 oil_column_factor: float = 1.0) -> EmulatedSetup:
+    """The emulated large-scale setup: D/A, actuator + MR damper, sensor noise, A/D, limits.
+
+    18-bit converters over +/-10 V: command and displacement 20 mm/V (+/-200 mm, LSB 1.5 um),
+    force 30 kN/V (+/-300 kN, LSB 2.3 N); noise RMS 0.05 mm and 150 N; the limits of
+    :data:`DAMPER_LIMITS`.  ``substeps`` sets the servo-controller's rate (8 x 1024 Hz);
+    ``oil_column_factor`` stiffens the actuator's oil column
+    (:func:`~rths.emulator.damper_transfer_system.large_scale_actuator`, the counterfactual of
+    :func:`rths.experiments.mr_damper.studies.oil_column_study`).
+    """
+    actuator = LARGE_SCALE_ACTUATOR if oil_column_factor == 1.0 else large_scale_actuator(oil_column_factor)
+    ts = MRDamperTransferSystem(actuator, damper, driver, dt, substeps=substeps)
+    sx, sf = np.random.SeedSequence(seed).spawn(2)
+    return EmulatedSetup(
+        ts, dac=Converter(18, 10.0, 0.02), adc_x=Converter(18, 10.0, 0.02),
+        adc_f=Converter(18, 10.0, 3.0e4), noise_x=BandLimitedNoise(NOISE_RMS_X, sx),
+        noise_f=BandLimitedNoise(NOISE_RMS_F, sf), limits=limits, quantize=quantize, noise=noise)

@@ -198,7 +198,7 @@ class DamperConfig(BaseModel):
 
 #: What an actuator node of ``plant = "mr_damper"`` defaults to where its configuration says
 #: nothing: the large actuator's limits and the large-scale setup's sensor noise (the values of
-#: :func:`rths.experiments.mr_damper.damper_setup`).
+#: :func:`rths.emulator.damper_transfer_system.damper_setup`).
 _DAMPER_NODE_DEFAULTS = {"stroke": 0.15, "velocity": 0.8, "force": 2.5e5,
                          "noise_displacement": 5e-5, "noise_force": 150.0}
 
@@ -399,7 +399,7 @@ class EmulatorHost:
         # the nodes check their own limits (0x2030), so the setup's never void the run
         if cfg.plant == "mr_damper":
             # the large-scale setup's chain, exactly as the in-process MR damper experiments build it
-            from rths.experiments.mr_damper import damper_setup
+            from rths.emulator.damper_transfer_system import damper_setup
 
             self.setup = setup = damper_setup(self.dt, seed, noise=any(on), quantize=cfg.quantize,
                                               limits=Limits(inf, inf, inf))

@@ -3,7 +3,8 @@
 ``vrths``                the virtual RTHS benchmark (Silva et al. 2020) run in process, in lockstep
 ``vrths_batch``          the benchmark for many runs in one batched loop
 ``campaign``             campaigns: many benchmark runs from one file, in batches, on Dask
-``mr_damper``            MR damper with semi-active control: force tracking, RTHS, CSI
+``mr_damper``            MR damper with semi-active control: force tracking, RTHS, CSI (a package:
+                         model, lab, runs, studies, definition, plots)
 ``multi_actuator``       MIMO against decentralised model-based control on a three-storey frame
 ``shake_table``          shake-table acceleration tracking, baseline against model-based
 ``*_plots``              each experiment's figures

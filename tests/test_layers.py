@@ -33,12 +33,7 @@ LAYERS: list[tuple[str, ...]] = [
 ]
 #: upward edges still to remove (the generic sites' branches on the MR damper experiment), as
 #: ``(module, imported module)``; each must exist, so this list only shrinks
-PENDING = {
-    ("rths.emulator.host", "rths.experiments.mr_damper"),
-    ("rths.sites.distributed.experimental", "rths.experiments.mr_damper"),
-    ("rths.sites.distributed.link_check", "rths.experiments.mr_damper"),
-    ("rths.sites.distributed.numerical", "rths.experiments.mr_damper"),
-}
+PENDING: set[tuple[str, str]] = set()
 #: packages that only group others (their ``__init__`` is a map of them, with no import)
 GROUPS = {"rths", "rths.sites"}
 #: folders of the repository that are not the package

@@ -23,6 +23,7 @@ import numpy as np
 from rths.bus.messages import COMMAND, STATUS, Control, Decoder, encode_control
 from rths.bus.zenoh import Inbox, LivelinessWatch, key
 from rths.config.definition import TestDefinition, digest
+from rths.config.registry import structure_plugin
 from rths.errors import RthsError
 
 __all__ = ["LabLimits", "emulator_config", "build_setup", "prepare_controller", "check_experimental",
@@ -51,10 +52,9 @@ def emulator_config(defn: TestDefinition) -> dict:
     from dataclasses import asdict
 
     ex = defn.experimental
-    if defn.mr_damper:   # the actuator's node and the damper's current-driver node
-        from rths.experiments.mr_damper import lab_host_config
-
-        return lab_host_config(defn)
+    plugin = structure_plugin(defn.structure.kind)
+    if plugin is not None:   # the lab of a plug-in's specimen (the MR damper's driver node beside the actuator's)
+        return plugin.host_config(defn)
     if ex.emulator_config:
         from rths.emulator.host import load_host_config
 
@@ -77,10 +77,9 @@ def build_setup(defn: TestDefinition, *, spawn_emulator: bool = False, emulator_
     test's own configuration), so ``J2_floor`` can be computed.
     """
     ex = defn.experimental
-    if ex.setup == "emulated" and defn.mr_damper:
-        from rths.experiments.mr_damper import lab_setup
-
-        return lab_setup(defn)
+    plugin = structure_plugin(defn.structure.kind)
+    if ex.setup == "emulated" and plugin is not None:
+        return plugin.lab_setup(defn)
     if ex.setup == "emulated":
         from rths.emulator.limits import Limits
         from rths.emulator.setup import benchmark_setup
@@ -96,11 +95,11 @@ def build_setup(defn: TestDefinition, *, spawn_emulator: bool = False, emulator_
 
 def lab_limits(defn: TestDefinition) -> LabLimits:
     """The limits of the lab the test's specimen is in: the benchmark's small actuator, or the
-    252 kN actuator of the MR damper lab."""
-    if defn.mr_damper:
-        from rths.experiments.mr_damper import LAB_FORCE_N, LAB_STROKE_M, LAB_VELOCITY_MPS
-
-        return LabLimits(stroke_m=LAB_STROKE_M, velocity_mps=LAB_VELOCITY_MPS, force_N=LAB_FORCE_N)
+    lab of a plug-in's specimen (the MR damper's 252 kN actuator)."""
+    plugin = structure_plugin(defn.structure.kind)
+    if plugin is not None:
+        stroke, velocity, force = plugin.lab_limits
+        return LabLimits(stroke_m=stroke, velocity_mps=velocity, force_N=force)
     return LabLimits()
 
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 
 from rths.config.definition import TestDefinition
+from rths.config.registry import structure_plugin
 
 __all__ = ["lab_margin", "policy_parameters", "identified_model"]
 
@@ -48,13 +49,10 @@ def lab_margin(defn: TestDefinition, model_info: dict | None):
     controller = design_controller(c.name, dt, model=model, options=dict(c.options))
     plant = ModelPlant(model, dt) if model is not None else LinearTransferSystem(defn.plant(), dt)
     lab = sampled_lab(copy.deepcopy(controller), plant)
-    if defn.mr_damper:   # the building, the damper (as the identified specimen) in its first storey
-        import numpy as np
-
-        from rths.experiments.mr_damper import building
-
-        s = building(defn.structure.damping or 0.02)
-        return partition_margin(s, np.eye(s.ndof)[:, :1], lab, dt=dt)
+    plugin = structure_plugin(defn.structure.kind)
+    if plugin is not None:   # a plug-in's structure (the MR damper's building, the damper in its first storey)
+        structure, gamma = plugin.partition(defn)
+        return partition_margin(structure, gamma, lab, dt=dt)
     bc = vrths_case(defn.structure.case)
     return partition_margin(bc.partition.numerical, bc.partition.Gamma, lab, dt=dt)
 

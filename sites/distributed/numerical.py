@@ -22,6 +22,7 @@ import numpy as np
 from rths.bus.messages import COMMAND, STATUS, Control, Decoder, encode_control
 from rths.bus.zenoh import Inbox, LivelinessWatch, key
 from rths.config.definition import TestDefinition, digest
+from rths.config.registry import structure_plugin
 from rths.errors import LinkSilentError, UserError
 from rths.seams import NumericalSubstructure
 from rths.sites.loop.hybrid import HybridResult, Lockstep, run_hybrid
@@ -83,10 +84,9 @@ def build_numerical(defn: TestDefinition) -> NumericalModel:
     from rths.structures.substructure import IntegratedSubstructure
 
     st = defn.structure
-    if st.kind == "mr-damper-building":
-        from rths.experiments.mr_damper import numerical_model
-
-        return numerical_model(defn)
+    plugin = structure_plugin(st.kind)
+    if plugin is not None:   # a structure an experiment provides (the MR damper's building)
+        return plugin.numerical(defn)
     ag = load_ground_motion(defn)
     dt = defn.dt
     if st.kind == "opensees":

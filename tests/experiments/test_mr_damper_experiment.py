@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import rths.cli.mr_damper as mr_cli
 import rths.experiments.mr_damper as mr
 from rths.errors import UserError
 from rths.seams import ExperimentalSite
@@ -56,7 +57,7 @@ def test_site_carries_the_current_in_the_trial_and_is_an_experimental_site():
 def short_benchmark(controller):
     histories = {}
     record = _short_elcentro().scaled(0.4)
-    entry = mr._record_entry(record, rate_hz=mr.RATE_HZ, seed=0, controller=controller, lqg=None,
+    entry = mr.record_entry(record, rate_hz=mr.RATE_HZ, seed=0, controller=controller, lqg=None,
                              strategies=mr.STRATEGIES, reference=True, histories=histories,
                              name="elcentro-short", progress=None)
     return {"records": {"elcentro-short": entry}}, histories
@@ -83,13 +84,13 @@ def test_semiactive_building_orders_as_the_physics_says(short_benchmark):
         assert max(entry[s]["rths_error_nrms_percent"]) < 10.0, s
     # the clipping law switches the current on and off many times a second
     assert entry["clipped_optimal"]["law_switches_per_s"] > 5.0
-    goals = mr._goals(result["records"])
+    goals = mr.benchmark_goals(result["records"])
     assert goals["semiactive_below_passive_off_every_storey"]["elcentro-short"]
 
 
 @pytest.mark.slow
 def test_plots_of_a_short_run(short_benchmark, tmp_path):
-    from rths.experiments.mr_damper_plots import plot_all
+    from rths.experiments.mr_damper.plots import plot_all
 
     result, histories = short_benchmark
     traj = mr.force_tracking_trajectory(DT, duration_s=4.0, current_period_s=2.0)
@@ -150,20 +151,20 @@ def test_example_test_definition_runs():
 
 def _parser():
     parser = argparse.ArgumentParser(prog="rths benchmark")
-    mr.add_benchmark_parser(parser.add_subparsers(dest="problem"))
+    mr_cli.add_benchmark_parser(parser.add_subparsers(dest="problem"))
     return parser
 
 
 def test_benchmark_command_rejects_bad_input_with_one_line(tmp_path):
     args = _parser().parse_args(["mr-damper", "--scale", "-1"])
     with pytest.raises(UserError, match="--scale"):
-        mr.benchmark_command(args)
+        mr_cli.benchmark_command(args)
     args = _parser().parse_args(["mr-damper", "--records", "kobe"])
     with pytest.raises(UserError, match="kobe.csv"):
-        mr.benchmark_command(args)
+        mr_cli.benchmark_command(args)
     args = _parser().parse_args(["mr-damper", "--record-dir", str(tmp_path / "none")])
     with pytest.raises(UserError, match="record-dir"):
-        mr.benchmark_command(args)
+        mr_cli.benchmark_command(args)
 
 
 @pytest.mark.slow
@@ -175,7 +176,7 @@ def test_benchmark_command_writes_the_json_layout(tmp_path, capsys):
     args = _parser().parse_args(["mr-damper", "--records", "short", "--record-dir", str(tmp_path),
                                  "--no-csi", "--no-force-tracking", "--no-reference", "--quiet",
                                  "--controller", "none", "--json", str(out)])
-    assert mr.benchmark_command(args) == 0
+    assert mr_cli.benchmark_command(args) == 0
     data = json.loads(out.read_text())
     entry = data["records"]["short"]
     assert list(entry) == list(mr.STRATEGIES)
@@ -242,7 +243,7 @@ def test_oil_column_study_a_stiffer_column_tracks_the_shaped_law_better(tmp_path
         for law in mr.SHAPING_PAIR:
             assert 0 < entry[law]["normalised_peak_drift"] < 1   # the damper reduces the drift
     assert set(study["goals"]) == {"1", "10"}
-    from rths.experiments.mr_damper_plots import plot_oil_column_study
+    from rths.experiments.mr_damper.plots import plot_oil_column_study
 
     png = plot_oil_column_study(study, {"elcentro": {shaped: 0.7}}, tmp_path / "oil.png")
     assert png.stat().st_size > 10_000

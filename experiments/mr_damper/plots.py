@@ -259,7 +259,7 @@ def plot_all(result: dict, histories: dict, prefix) -> list[Path]:
     if "weight_sweep" in result:
         paths.append(plot_weight_sweep(result["weight_sweep"], f"{prefix}_weight_sweep.png"))
     if "oil_column_study" in result:
-        from rths.experiments.mr_damper import ideal_normalised_peak_drift
+        from rths.experiments.mr_damper.studies import ideal_normalised_peak_drift
 
         ideal = {name: {law: v for law in entry if (v := ideal_normalised_peak_drift(entry, law)) is not None}
                  for name, entry in result["records"].items()}
