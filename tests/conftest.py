@@ -1,11 +1,17 @@
 """Shared test fixtures (tests have no ``__init__.py``; pytest finds this file by name)."""
 
+import os
 import random
 import uuid
+from pathlib import Path
 
 import pytest
 
 from rths.bus.can import socketcan_available
+
+#: the shared records (the benchmark's ground motions): $RTHS_SHARED_DATA, else ``../shared/data``
+#: beside the checkout, where CI lays them out; never copied into the repository
+SHARED_DATA = Path(os.environ.get("RTHS_SHARED_DATA") or Path(__file__).resolve().parents[2] / "shared" / "data")
 
 VCAN_SKIP = "no SocketCAN vcan0 on this kernel; the vcan suite runs under qemu (.ci/vcan-qemu.sh)"
 
@@ -65,3 +71,19 @@ def rths_user_error():
         return err
 
     return run
+
+
+def shared_record(*parts: str) -> Path:
+    """The shared record ``SHARED_DATA/parts...``; the calling test is skipped, naming the path
+    it looked for, where it is absent (a user's clone without ``../shared``)."""
+    path = SHARED_DATA.joinpath(*parts)
+    if not path.exists():
+        pytest.skip(f"shared record {path} is absent (set RTHS_SHARED_DATA to the folder holding vrths-benchmark/, "
+                    "or put shared/data beside the checkout)")
+    return path
+
+
+@pytest.fixture(scope="session")
+def shared_data():
+    """Factory ``shared_data("vrths-benchmark", "elcentro.csv") -> Path`` (:func:`shared_record`)."""
+    return shared_record

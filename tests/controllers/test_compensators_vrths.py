@@ -15,7 +15,6 @@ uncompensated loop goes unstable on it).
   (``u = x_d``, predicted by python-control on the same ``x_d``), and no void.
 """
 
-from pathlib import Path
 
 import control as ct
 import numpy as np
@@ -24,7 +23,6 @@ from scipy import signal
 
 pytestmark = pytest.mark.slow  # 20 benchmark runs of 12 s: about 25 s on a quiet machine
 
-DATA = Path("/work/shared/data/vrths-benchmark/elcentro.csv")
 DT = 1 / 4096
 
 #: linear in x_d; the last two take the integrator's v_d, a_d, replaced here by their own
@@ -35,9 +33,8 @@ ADAPTIVE = ["adaptive-inverse", "adaptive-delay", "ats", "amb", "mcsmd", "efc"]
 
 
 @pytest.fixture(scope="module")
-def excerpt():
-    if not DATA.exists():
-        pytest.skip(f"benchmark ground motions not found at {DATA} (../shared/data is not in the repo)")
+def excerpt(shared_data):
+    DATA = shared_data("vrths-benchmark", "elcentro.csv")
     from rths.structures.ground_motion import GroundMotion, read_csv
 
     rec = read_csv(DATA).scaled(0.4)

@@ -205,6 +205,11 @@ def test_the_examples_parse():
     root = Path(__file__).resolve().parents[2] / "examples"
     study = load_campaign(root / "campaign_fffb_study.toml")
     assert len(expand(study)) == 5 * 2 * 4 * 21
-    data = Path(root / "campaign_controller_comparison.toml")
-    if Path("/work/shared/data/vrths-benchmark/kobe.csv").is_file():
-        assert len(expand(load_campaign(data))) == 18 * 3 * 4 * 21
+
+
+def test_the_controller_comparison_campaign_expands_over_the_shared_records(shared_data):
+    from pathlib import Path
+
+    shared_data("vrths-benchmark", "kobe.csv")   # the campaign names the benchmark's records
+    data = Path(__file__).resolve().parents[2] / "examples" / "campaign_controller_comparison.toml"
+    assert len(expand(load_campaign(data))) == 18 * 3 * 4 * 21

@@ -9,21 +9,18 @@ The full campaign (three records, four cases, 20 perturbed plants, every control
 ``examples/campaign_controller_comparison.toml`` (``rths campaign``).
 """
 
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 pytestmark = pytest.mark.slow  # 10 benchmark runs of 41 s and one identification
 
-DATA = Path("/work/shared/data/vrths-benchmark/elcentro.csv")
 DT = 1 / 4096
 
 
 @pytest.fixture(scope="module")
-def campaign():
-    if not DATA.exists():
-        pytest.skip(f"benchmark ground motions not found at {DATA} (../shared/data is not in the repo)")
+def campaign(shared_data):
+    DATA = shared_data("vrths-benchmark", "elcentro.csv")
     from rths.controllers.base import design_controller
     from rths.emulator import BENCHMARK_PARAMS, perturbed_set
     from rths.experiments.vrths import identify_nominal, run_case

@@ -7,7 +7,6 @@ import pytest
 
 from rths.structures.ground_motion import G, GroundMotion, elcentro, load_record, read_at2, read_csv
 
-BENCH = Path("/work/shared/data/vrths-benchmark")
 QUAKEIO_PEAK_G = 0.3128806  # max |a| in quakeio 0.1.21's elcentro.py
 
 
@@ -221,13 +220,11 @@ def test_groundmotion_validation():
         GroundMotion(0.01, [0.0, 1.0]).resampled(-1)
 
 
-@pytest.mark.skipif(not BENCH.is_dir(), reason=f"benchmark records not present at {BENCH} "
-                    "(they are not shipped in the repository)")
 @pytest.mark.parametrize("name, n, dt, pga", [("elcentro", 2060, 0.02, 3.135),
                                               ("kobe", 5095, 0.01, 6.330),
                                               ("morganhill", 7995, 0.005, 2.389)])
-def test_benchmark_records_load(name, n, dt, pga):
-    gm = load_record(BENCH / f"{name}.csv")
+def test_benchmark_records_load(shared_data, name, n, dt, pga):
+    gm = load_record(shared_data("vrths-benchmark", f"{name}.csv"))
     assert gm.n == n and gm.dt == pytest.approx(dt, rel=1e-12)
     assert gm.pga == pytest.approx(pga, abs=5e-4)
     # padded with 5 s of zeros at each end (Silva et al. 2020)
