@@ -1,7 +1,9 @@
 """The kinds of error rths raises, and the exit status the ``rths`` command maps each to.
 
-Library code raises these (or ``ValueError`` for a bad argument); the command line prints one
-line naming the cause and exits with :data:`EXIT_CODES` of the kind, never a traceback.
+Library code raises these where a user's input is read (``ValueError`` stays the error of a bad
+argument to a function); the command line prints one line naming the cause and exits with
+:data:`EXIT_CODES` of the kind.  Any other exception is a bug: the command line shows its
+traceback and exits with status 1.
 
 ========================  ====  =========================================================
 kind                      exit  meaning
@@ -38,8 +40,8 @@ EXIT_CODES: dict[type[BaseException], int] = {UserError: 2, LinkSilentError: 1, 
 
 
 def exit_code(exc: BaseException) -> int:
-    """The exit status for ``exc`` (2 for user mistakes, 1 for aborted tests)."""
+    """The exit status for ``exc`` (2 for user mistakes, 1 for aborted tests and anything else)."""
     for kind, code in EXIT_CODES.items():
         if isinstance(exc, kind):
             return code
-    return 2 if isinstance(exc, (ValueError, FileNotFoundError, IsADirectoryError, PermissionError)) else 1
+    return 1

@@ -1,10 +1,11 @@
 """The ``rths`` command line.
 
 Each subcommand lives in its own module of this package that defines ``register(subparsers)``;
-add the module name to ``_COMMANDS``.  Errors are the kinds of :mod:`rths.errors`: a user mistake
-(:class:`~rths.errors.UserError`, or ``ValueError``/``FileNotFoundError`` from input validation)
-is printed as one clear line with exit status 2; an aborted test (a silent link, a protocol
-error) as one line with exit status 1; never a traceback.
+add the module name to ``_COMMANDS``.  Only the kinds of :mod:`rths.errors` are reported as one
+line: a user mistake (:class:`~rths.errors.UserError`, raised where the input is read) with exit
+status 2, an aborted test (a silent link, a protocol error) with exit status 1.  Anything else is
+a bug and keeps its traceback (exit status 1); ``rths --debug`` shows the traceback of a reported
+error too.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ import argparse
 import logging
 import re
 import sys
+import traceback
 from importlib import import_module
 
 from rths.errors import RthsError, UserError, exit_code
@@ -33,8 +35,6 @@ _COMMANDS = [
     "campaign",    # rths campaign: many benchmark runs, batched, on Dask
 ]
 
-#: what a user's mistake or an aborted test can raise; anything else is a bug and keeps its traceback
-_REPORTED = (RthsError, ValueError, FileNotFoundError, IsADirectoryError, PermissionError, TimeoutError)
 
 
 class _ArgumentError(UserError):
@@ -66,6 +66,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="rths",
         description="Distributed real-time hybrid simulation of structures.",
     )
+    parser.add_argument("--debug", action="store_true", help="show the traceback of a reported error too")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for name in _COMMANDS:
         import_module(f"rths.cli.{name}").register(sub)
@@ -82,7 +83,9 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.WARNING, format="rths %(name)s: %(levelname)s: %(message)s")
     try:
         return int(args.func(args) or 0)
-    except _REPORTED as exc:
+    except RthsError as exc:   # a user's mistake or an aborted test; anything else is a bug
+        if args.debug:
+            traceback.print_exc()
         print(f"rths {args.command}: error: {exc}", file=sys.stderr)
         return exit_code(exc)
     except KeyboardInterrupt:

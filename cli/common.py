@@ -166,6 +166,8 @@ def load_scaled_record(args, *, scale: bool = True):
         record = load_record(args.record, units=args.units) if args.units else load_record(args.record)
     except OSError as exc:
         raise UserError(f"--record {args.record}: {exc.strerror or exc}") from None
+    except ValueError as exc:   # a file that is not a record
+        raise UserError(f"--record {args.record}: {exc}") from None
     if getattr(args, "duration", None) is not None:
         n = max(2, int(round(args.duration / record.dt)) + 1)
         record = replace(record, accel=record.accel[:n])

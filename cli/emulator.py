@@ -6,6 +6,8 @@ import argparse
 import signal
 import threading
 
+from rths.errors import UserError
+
 __all__ = ["register", "run"]
 
 
@@ -55,6 +57,6 @@ def run(args: argparse.Namespace) -> int:
     config = host_config(args.config)
     spin = DEFAULT_SPIN if args.spin_us is None else args.spin_us * 1e-6
     if not spin >= 0:
-        raise ValueError(f"--spin-us: {args.spin_us} is not a polling lead; give microseconds >= 0 (or inf)")
+        raise UserError(f"--spin-us: {args.spin_us} is not a polling lead; give microseconds >= 0 (or inf)")
     serve_emulator(args.bus, config, spin=spin, stop=stop)
     return 0

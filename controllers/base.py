@@ -18,6 +18,8 @@ from typing import ClassVar
 
 import numpy as np
 
+from rths.errors import UserError
+
 #: name -> factory(dt, **options) -> Controller; filled by :func:`register`.
 CONTROLLERS: dict[str, type[Controller]] = {}
 
@@ -100,7 +102,7 @@ def make_controller(name: str, dt: float, **options) -> Controller:
     try:
         cls = CONTROLLERS[name]
     except KeyError:
-        raise ValueError(
+        raise UserError(
             f"unknown controller {name!r}; choose one of: {', '.join(sorted(CONTROLLERS))}"
         ) from None
     return cls(dt, **options)
@@ -127,18 +129,18 @@ def design_controller(name: str, dt: float, *, model=None, options: dict | None 
 
     Raises
     ------
-    ValueError
+    UserError
         An unknown name, options the design refuses, or a model-based controller without a model
-        and without ``identify``.
+        and without ``identify`` (the name and options are what a user wrote).
     """
     options = dict(options or {})
     if name not in available():
-        raise ValueError(f"unknown controller {name!r}; choose one of: {', '.join(sorted(CONTROLLERS))}")
+        raise UserError(f"unknown controller {name!r}; choose one of: {', '.join(sorted(CONTROLLERS))}")
     cls = CONTROLLERS[name]
     if cls.needs_model:
         if model is None:
             if identify is None:
-                raise ValueError(f"controller {name!r} is designed from an identified model: give a model "
+                raise UserError(f"controller {name!r} is designed from an identified model: give a model "
                                  "(a model file from `rths identify`) or an identification to run")
             model = identify(dt)
         elif isinstance(model, str):
@@ -150,11 +152,11 @@ def design_controller(name: str, dt: float, *, model=None, options: dict | None 
         return cls(dt, **options)
     except ValueError as exc:   # an option of the right name with a value the design cannot take
         shown = {k: v for k, v in options.items() if k != "model"}
-        raise ValueError(f"controller {name!r} options {shown}: {exc} (check --option KEY=VALUE; "
+        raise UserError(f"controller {name!r} options {shown}: {exc} (check --option KEY=VALUE; "
                          f"`rths controllers {name}` lists them)") from None
     except TypeError as exc:
         valid = [n for n in inspect.signature(cls.__init__).parameters if n not in ("self", "dt", "model")]
-        raise ValueError(f"controller {name!r} does not take these options ({exc}); "
+        raise UserError(f"controller {name!r} does not take these options ({exc}); "
                          f"its options are: {', '.join(valid) or 'none'}") from None
 
 class DiscreteSISO:

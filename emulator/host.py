@@ -72,6 +72,7 @@ from rths.emulator.transfer_system import (
     ServoHydraulicParams,
     TransferSystem,
 )
+from rths.errors import UserError
 
 #: Default polling lead before an expected SYNC (s); see :class:`EmulatorHost`.
 DEFAULT_SPIN = 400e-6
@@ -288,7 +289,7 @@ def host_config(config: HostConfig | dict | str | Path | None) -> HostConfig:
     try:
         return HostConfig.model_validate(config)
     except ValidationError as exc:
-        raise ValueError(f"emulator configuration: {_first_error(exc)}") from None
+        raise UserError(f"emulator configuration: {_first_error(exc)}") from None
 
 
 def load_host_config(path: str | Path) -> HostConfig:
@@ -298,11 +299,11 @@ def load_host_config(path: str | Path) -> HostConfig:
     try:
         data = json.loads(text) if path.suffix.lower() == ".json" else tomllib.loads(text)
     except (json.JSONDecodeError, tomllib.TOMLDecodeError) as exc:
-        raise ValueError(f"{path}: not valid {'JSON' if path.suffix == '.json' else 'TOML'}: {exc}") from None
+        raise UserError(f"{path}: not valid {'JSON' if path.suffix == '.json' else 'TOML'}: {exc}") from None
     try:
         return HostConfig.model_validate(data)
     except ValidationError as exc:
-        raise ValueError(f"{path}: {_first_error(exc)}") from None
+        raise UserError(f"{path}: {_first_error(exc)}") from None
 
 
 def _first_error(exc: ValidationError) -> str:

@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 from scipy import optimize, signal
 
+from rths.errors import UserError
 from rths.identification.frequency_response import FrequencyResponse, _check_band, h1_estimate
 
 __all__ = [
@@ -462,15 +463,15 @@ class IdentifiedModel:
         try:
             text = path.read_text()
         except OSError as exc:
-            raise ValueError(f"model file {path}: cannot be read ({exc.strerror or exc}); give a file "
+            raise UserError(f"model file {path}: cannot be read ({exc.strerror or exc}); give a file "
                              "written by 'rths identify --out'") from None
         try:
             data = json.loads(text)
         except json.JSONDecodeError as exc:
-            raise ValueError(f"model file {path} is not JSON ({exc}); give a file written by "
+            raise UserError(f"model file {path} is not JSON ({exc}); give a file written by "
                              "'rths identify --out'") from None
         if not isinstance(data, dict) or data.get("format") != MODEL_FORMAT:
-            raise ValueError(f"model file {path} is not an rths identified model "
+            raise UserError(f"model file {path} is not an rths identified model "
                              f"(format {MODEL_FORMAT!r} expected)")
         return cls(**validate_model_dict(data, f"model file {path}"))
 
@@ -481,21 +482,21 @@ def _finite_list(data: dict, key: str, where: str, *, min_len: int = 1) -> list[
         value = [value]
     if not isinstance(value, list) or len(value) < min_len or not all(
             isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
-        raise ValueError(f"{where}: field {key!r} must be a list of numbers (highest power first), "
+        raise UserError(f"{where}: field {key!r} must be a list of numbers (highest power first), "
                          f"got {value!r}")
     out = [float(v) for v in value]
     if not all(np.isfinite(out)):
-        raise ValueError(f"{where}: field {key!r} holds NaN or infinite values: {value!r}")
+        raise UserError(f"{where}: field {key!r} holds NaN or infinite values: {value!r}")
     return out
 
 
 def _finite_number(value, key: str, where: str, *, positive: bool = False, nonneg: bool = False) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
-        raise ValueError(f"{where}: field {key!r} must be a finite number, got {value!r}")
+        raise UserError(f"{where}: field {key!r} must be a finite number, got {value!r}")
     if positive and not value > 0:
-        raise ValueError(f"{where}: field {key!r} must be positive, got {value!r}")
+        raise UserError(f"{where}: field {key!r} must be positive, got {value!r}")
     if nonneg and not value >= 0:
-        raise ValueError(f"{where}: field {key!r} must be >= 0, got {value!r}")
+        raise UserError(f"{where}: field {key!r} must be >= 0, got {value!r}")
     return float(value)
 
 
@@ -522,21 +523,21 @@ def validate_model_dict(data: dict, where: str = "model") -> dict:
     """
     for key in ("num", "den"):
         if key not in data:
-            raise ValueError(f"{where}: field {key!r} is missing; a model file needs 'num' and 'den' "
+            raise UserError(f"{where}: field {key!r} is missing; a model file needs 'num' and 'den' "
                              "(write one with 'rths identify --out')")
     num = _finite_list(data, "num", where)
     den = _finite_list(data, "den", where)
     if den[0] == 0:
-        raise ValueError(f"{where}: field 'den' must start with a non-zero leading coefficient, got {den!r}")
+        raise UserError(f"{where}: field 'den' must start with a non-zero leading coefficient, got {den!r}")
     if len(num) > len(den):
-        raise ValueError(f"{where}: field 'num' has more coefficients than 'den'; the model must be "
+        raise UserError(f"{where}: field 'num' has more coefficients than 'den'; the model must be "
                          "proper (no more zeros than poles)")
     if not any(num):
-        raise ValueError(f"{where}: field 'num' is all zeros: the model has no response")
+        raise UserError(f"{where}: field 'num' is all zeros: the model has no response")
     roots = np.roots(den)
     if roots.size and np.max(roots.real) >= 0:
         bad = roots[np.argmax(roots.real)]
-        raise ValueError(f"{where}: field 'den' has a root at s = {bad:.4g} (real part >= 0): the model "
+        raise UserError(f"{where}: field 'den' has a root at s = {bad:.4g} (real part >= 0): the model "
                          "is not stable; identify the closed servo loop")
     out = {"num": num, "den": den}
     if "delay_s" in data:
@@ -546,19 +547,19 @@ def validate_model_dict(data: dict, where: str = "model") -> dict:
     if "band_hz" in data:
         band = data["band_hz"]
         if not (isinstance(band, list) and len(band) == 2):
-            raise ValueError(f"{where}: field 'band_hz' must be [low, high] in Hz, got {band!r}")
+            raise UserError(f"{where}: field 'band_hz' must be [low, high] in Hz, got {band!r}")
         lo, hi = (_finite_number(v, "band_hz", where, nonneg=True) for v in band)
         if not lo < hi:
-            raise ValueError(f"{where}: field 'band_hz' must be [low, high] with low < high, got {band!r}")
+            raise UserError(f"{where}: field 'band_hz' must be [low, high] with low < high, got {band!r}")
         out["band_hz"] = (lo, hi)
     if "specimen" in data:
         sp = data["specimen"]
         if not isinstance(sp, dict):
-            raise ValueError(f"{where}: field 'specimen' must be an object {{'m', 'c', 'k'}} or empty, got {sp!r}")
+            raise UserError(f"{where}: field 'specimen' must be an object {{'m', 'c', 'k'}} or empty, got {sp!r}")
         if sp:
             missing = [k for k in ("m", "c", "k") if k not in sp]
             if missing:
-                raise ValueError(f"{where}: field 'specimen' lacks {', '.join(missing)} (mass kg, damping "
+                raise UserError(f"{where}: field 'specimen' lacks {', '.join(missing)} (mass kg, damping "
                                  "N s/m, stiffness N/m)")
             out["specimen"] = {k: _finite_number(sp[k], f"specimen.{k}", where) for k in ("m", "c", "k")}
         else:
@@ -566,11 +567,11 @@ def validate_model_dict(data: dict, where: str = "model") -> dict:
     if "noise_rms" in data:
         nr = data["noise_rms"]
         if not isinstance(nr, dict):
-            raise ValueError(f"{where}: field 'noise_rms' must be an object like {{'x': m, 'f': N}}, got {nr!r}")
+            raise UserError(f"{where}: field 'noise_rms' must be an object like {{'x': m, 'f': N}}, got {nr!r}")
         out["noise_rms"] = {k: _finite_number(v, f"noise_rms.{k}", where, nonneg=True) for k, v in nr.items()}
     if "meta" in data:
         if not isinstance(data["meta"], dict):
-            raise ValueError(f"{where}: field 'meta' must be an object, got {data['meta']!r}")
+            raise UserError(f"{where}: field 'meta' must be an object, got {data['meta']!r}")
         out["meta"] = data["meta"]
     return out
 

@@ -23,6 +23,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from rths.errors import UserError
+
 from .models import LinearStructure, modal_damping
 from .partition import Partition, earthquake_load, split
 from .response import exact_response
@@ -156,7 +158,7 @@ def structure_from_spec(spec: str) -> BenchmarkCase:
     kind, sep, arg = s.partition(":")
     if kind == "vrths" and sep and arg.strip() in {"1", "2", "3", "4"}:
         return vrths_case(int(arg))
-    raise ValueError(f"--structure {spec!r} not understood: use vrths:1, vrths:2, vrths:3 or "
+    raise UserError(f"--structure {spec!r} not understood: use vrths:1, vrths:2, vrths:3 or "
                      f"vrths:4 (the virtual RTHS benchmark cases)")
 
 
