@@ -189,7 +189,7 @@ def sampled_lab(controller, transfer_system, *, seconds: float = 8.0, amplitude:
     linearly.  For controllers that are linear (no saturation reached) and take no trial
     derivatives.
     """
-    if getattr(controller, "uses_trial_derivatives", False):
+    if controller.uses_trial_derivatives:
         raise ValueError(f"{type(controller).__name__} uses the trial velocity and acceleration: its impulse "
                          "response needs a trajectory model; use a realisation without trial derivatives")
     dt = float(transfer_system.dt)
@@ -219,7 +219,7 @@ def sampled_lab(controller, transfer_system, *, seconds: float = 8.0, amplitude:
         out = np.interp(aw, w_tab, F_tab.real) + 1j * np.interp(aw, w_tab, F_tab.imag)
         return np.where(w < 0, np.conj(out), out)
 
-    return LabModel(f"{getattr(controller, 'name', type(controller).__name__)} (sampled)", response, sampled=True)
+    return LabModel(f"{controller.name or type(controller).__name__} (sampled)", response, sampled=True)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -269,6 +269,11 @@ class CanMaster:
             if device_type & 0xFFFF != DEVICE_PROFILE:
                 raise ProtocolError(f"node {nid}: device type 0x{device_type:08X} is not CiA 408")
 
+    @property
+    def sends_acceleration(self) -> bool:
+        """Some node sends its table acceleration (TPDO3, a shake-table node), since :meth:`start`."""
+        return bool(self._tpdo3_ids)
+
     def start(self, control_word: int = CW_D | CW_H | CW_M) -> None:
         """NMT start every node and enable it (default: ACTIVE); counters restart."""
         self.set_phase("service")

@@ -111,12 +111,11 @@ def _plant_response(params, dt: float, z: np.ndarray) -> np.ndarray:
 
 def _controller_response(ctrl, dt: float, z: np.ndarray):
     """``P(z)`` of the backward-difference feedforward and ``K(z)`` of the LQG feedback."""
-    if getattr(ctrl, "adaptation", None) is not None:
+    if ctrl.adaptation is not None:
         raise ValueError("the prediction is for the fixed design: build the controller with adapt=False")
-    taps = getattr(ctrl.ff, "taps", None)
-    if taps is None:
+    if ctrl.ff.kind != "backward":
         raise ValueError("the prediction needs the backward-difference feedforward (realisation='backward')")
-    p = sum(t * z ** (-i) for i, t in enumerate(taps))
+    p = sum(t * z ** (-i) for i, t in enumerate(ctrl.ff.taps))
     if ctrl.fb is None:
         return p, np.zeros_like(z)
     k = ctrl.fb.as_statespace(dt)

@@ -71,6 +71,8 @@ class SemiActiveLaw(ABC):
 
     #: name used in test definitions and result tables
     name: str = ""
+    #: the damper force the law asked for at the last step (N); NaN for a law that asks for none
+    desired_force: float = math.nan
 
     def reset(self) -> None:  # noqa: B027 - an optional hook
         """Back to the initial state."""
@@ -343,7 +345,7 @@ class CommandShaping:
         if not 0 < range_fraction <= 1:
             raise ValueError(f"range_fraction must be in (0, 1], got {range_fraction!r}")
         self.law, self.driver, self.dt = law, driver, float(dt)
-        self.name = f"{getattr(law, 'name', 'law')}_shaped"
+        self.name = f"{law.name or 'law'}_shaped"
         self._e = math.exp(-self.dt / driver.time_constant)
         self._range = range_fraction * driver.setpoint_range
         self.reset()

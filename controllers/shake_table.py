@@ -297,7 +297,7 @@ def identify_table(setup, *, dt: float, payload_modes: int = 0, table_orders: tu
     for k, uk in enumerate(u):
         xm[k], _ = setup.step(float(uk))
         am[k] = read_a(setup)
-        if getattr(setup, "void", False):
+        if setup.void:
             raise ValueError(f"the identification run became void at sample {k} "
                              f"({setup.void_reason}); lower the amplitude")
     fs = 1.0 / dt

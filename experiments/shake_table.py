@@ -42,8 +42,17 @@ from rths.controllers.shake_table import (
     make_table_controller,
 )
 from rths.emulator.limits import Limits
-from rths.emulator.shake_table import PAYLOADS, TABLE_LIMITS, TABLE_PARAMS, TableParams, payload, shake_table_setup
+from rths.emulator.shake_table import (
+    PAYLOADS,
+    TABLE_LIMITS,
+    TABLE_PARAMS,
+    ShakeTableSetup,
+    TableParams,
+    payload,
+    shake_table_setup,
+)
 from rths.errors import UserError
+from rths.sites.lab.can_setup import CanSetup
 from rths.structures.ground_motion import GroundMotion, load_record
 
 __all__ = ["SPECIMENS", "BASELINE", "MODEL_BASED", "GOAL_RATIO", "TableRun", "SpecimenResult",
@@ -93,11 +102,11 @@ def accelerometer_of(setup) -> Callable[[], float]:
     setup's master keeps the TPDO3 value of the node (``master.a``), which a node configured with
     ``shake_table = true`` sends.
     """
-    if hasattr(setup, "am"):
+    if isinstance(setup, ShakeTableSetup):
         return lambda: setup.am
-    master = getattr(setup, "master", None)
-    if master is not None and hasattr(master, "a"):
-        if not getattr(master, "_tpdo3_ids", None):
+    if isinstance(setup, CanSetup):
+        master = setup.master
+        if not master.sends_acceleration:
             raise ValueError("the CAN node sends no acceleration (TPDO3): set shake_table = true "
                              "in its emulator configuration")
         return lambda: master.a[0]
@@ -117,9 +126,9 @@ class AccelerometerFed:
 
     def __init__(self, controller, setup) -> None:
         self.controller = controller
-        self.name = getattr(controller, "name", type(controller).__name__)
+        self.name = controller.name
         self._read = accelerometer_of(setup)
-        self._truth = (lambda: setup.true_a) if hasattr(setup, "true_a") else None
+        self._truth = (lambda: setup.true_a) if isinstance(setup, ShakeTableSetup) else None
         self.reset()
 
     def reset(self) -> None:
@@ -150,7 +159,7 @@ def run_table(setup, controller, motion: TableMotion, *, name: str | None = None
     from rths.structures.substructure import PrescribedTrajectory
 
     fed = AccelerometerFed(controller, setup)
-    stroke = getattr(getattr(setup, "limits", None), "stroke", TABLE_LIMITS.stroke)
+    stroke = setup.limits.stroke if isinstance(setup, ShakeTableSetup) else TABLE_LIMITS.stroke
     res = run_hybrid(PrescribedTrajectory(motion.x, motion.dt, motion.v, motion.a),
                      LocalSite(fed, setup), Lockstep(), limits=TargetLimits(displacement=stroke),
                      progress=progress)

@@ -120,7 +120,7 @@ def run_mimo_excitation(setup, u: np.ndarray, progress: bool = False) -> tuple[n
     u = np.asarray(u, dtype=float)
     if u.ndim != 2:
         raise ValueError(f"u must be (samples, actuators), got shape {u.shape}")
-    n_act = getattr(setup, "n_actuators", u.shape[1])
+    n_act = setup.n_actuators
     if u.shape[1] != n_act:
         raise ValueError(f"u has {u.shape[1]} columns but the setup has {n_act} actuators")
     setup.reset()
@@ -134,9 +134,9 @@ def run_mimo_excitation(setup, u: np.ndarray, progress: bool = False) -> tuple[n
     step = setup.step
     for k in it:
         xm[k], fm[k] = step(u[k])
-        if getattr(setup, "void", False):
+        if setup.void:
             raise ValueError(f"the identification run became void at sample {k} "
-                             f"({getattr(setup, 'void_reason', 'a limit was reached')}); "
+                             f"({setup.void_reason or 'a limit was reached'}); "
                              "lower the amplitude or the upper band edge")
     return xm, fm
 

@@ -25,10 +25,12 @@ from rths.emulator.damper_transfer_system import (
     DAMPER_LIMITS,
     NOISE_RMS_F,
     NOISE_RMS_X,
+    MRDamperTransferSystem,
     damper_setup,
 )
 from rths.emulator.limits import Limits
 from rths.emulator.mr_damper import LARGE_SCALE_DRIVER, CurrentDriver, MRDamper
+from rths.emulator.setup import EmulatedSetup
 from rths.experiments.mr_damper.model import (
     RATE_HZ,
     AuxiliarySubstructure,
@@ -38,6 +40,7 @@ from rths.experiments.mr_damper.model import (
     make_law,
     uncontrolled_histories,
 )
+from rths.sites.lab.can_setup import CanSetup
 from rths.sites.loop.local import LocalSite
 
 
@@ -53,9 +56,8 @@ class MRDamperSite(LocalSite):
     """
 
     def __init__(self, controller, setup) -> None:
-        ts = getattr(setup, "transfer_system", None)
-        self._emulated = callable(getattr(ts, "set_current_command", None))
-        if not self._emulated and getattr(setup, "driver", None) is None:
+        self._emulated = isinstance(setup, EmulatedSetup) and isinstance(setup.transfer_system, MRDamperTransferSystem)
+        if not self._emulated and not (isinstance(setup, CanSetup) and setup.driver is not None):
             raise ValueError("setup has no damper current: an emulated setup whose transfer system has "
                              "set_current_command, or a CAN setup with a current driver node")
         self._lost: str | None = None

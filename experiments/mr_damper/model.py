@@ -151,8 +151,9 @@ class SemiActiveCommand:
         self._y[:-1], self._y[-1] = a, x[self._dof]
         i = self.law.step(self._y, float(r))
         self.accel.append(a)
-        self.target.append(getattr(self.law, "target", i))
-        self.desired_force.append(getattr(self.law, "desired_force", np.nan))
+        # the law's own target, before command shaping changes it
+        self.target.append(self.law.target if isinstance(self.law, CommandShaping) else i)
+        self.desired_force.append(self.law.desired_force)
         return i
 
 def make_law(strategy: str, dt: float, structure: LinearStructure | None = None, *,

@@ -44,6 +44,7 @@ import numpy as np
 
 from rths.analysis.energy import EnergyIndicator
 from rths.seams import NO_DEADLINE
+from rths.sites.lab.can_setup import CanSetup
 from rths.sites.loop.hybrid import TargetLimits
 
 __all__ = ["SafetySupervisor", "soft_stop", "arm_device_watchdog", "device_watchdog_ms", "RestRamp",
@@ -83,9 +84,9 @@ def arm_device_watchdog(setup, milliseconds: int) -> bool:
     ProtocolError
         A node refused it (a lab does not start a test whose device watchdog is off).
     """
-    master = getattr(setup, "master", None)
-    if master is None:   # an emulated setup: its physics lives and dies with this process
+    if not isinstance(setup, CanSetup):   # an emulated setup: its physics lives and dies with this process
         return False
+    master = setup.master
     from rths.bus.canopen_proto import Obj
     from rths.errors import ProtocolError
 
@@ -154,7 +155,9 @@ class SafetySupervisor:
         self.watchdog_ms = int(watchdog_ms)
         self.n_actuators = local.n_actuators
         self.watchdog_armed = False
+        self._constructed = False
         self.reset()
+        self._constructed = True
 
     # ------------------------------------------------------------------ delegation
     @property
@@ -204,7 +207,7 @@ class SafetySupervisor:
     # ------------------------------------------------------------------ the step
     def reset(self, period: float = 0.0) -> None:
         """Reset the site, the indicator and the trip; arm the device watchdog for the test."""
-        constructing = not hasattr(self, "_trials")
+        constructing = not self._constructed
         if self.watchdog_ms and not constructing:   # for the test, before the nodes start again
             self.watchdog_armed = arm_device_watchdog(self.local.setup, self.watchdog_ms)
         if not constructing:   # on construction the LocalSite has just reset itself
@@ -272,11 +275,11 @@ class RestRamp:
 
 def _active(setup) -> bool:
     """The actuators are still under closed-loop control on the bus set-point (no device fault)."""
-    if getattr(setup, "void", False):
+    if setup.void:
         return False
-    master = getattr(setup, "master", None)
-    if master is None:
+    if not isinstance(setup, CanSetup):
         return True
+    master = setup.master
     from rths.bus.canopen_proto import DeviceState, Obj, status_state
 
     return all(status_state(master.sdo_read(nid, Obj.STATUS_WORD)) == DeviceState.ACTIVE for nid in master.node_ids)
@@ -292,7 +295,7 @@ def _ramp(setup, start, velocity: float, dt: float, n_act: int) -> tuple[int, ob
     for i in range(1, n + 1):
         cmd = start * (1.0 - i / n)
         xm, _ = setup.step(float(cmd[0]) if n_act == 1 else cmd)
-        if getattr(setup, "void", False):
+        if setup.void:
             return i, xm
         t_next += dt
         pause = t_next - time.monotonic()
@@ -334,7 +337,7 @@ def soft_stop(site, *, velocity: float = DEFAULT_REST_VELOCITY, dt: float) -> tu
     try:
         if not _active(setup):
             ramp.why_not = ("a device fault (FAULT_HOLD): held where it stopped; inspect the specimen, then reset "
-                            "the node and move it to rest by hand" if getattr(setup, "void", False)
+                            "the node and move it to rest by hand" if setup.void
                             else "the actuators were not ACTIVE")
         else:
             steps, xm = _ramp(setup, start, velocity, dt, n_act)

@@ -178,7 +178,7 @@ def _loop(numerical, setup, controller, reference, limits, trial, n, n_steps, re
     active = np.ones(R, dtype=bool)
     stopped = False
     bound, simple = limits.displacement, limits.simple
-    wants = bool(getattr(controller, "uses_trial_derivatives", False))
+    wants = bool(controller.uses_trial_derivatives)
     nstep, cstep, sstep = numerical.step, controller.step, setup.step
     chunk = rec.chunk
     report_every = max(1, n // 100)

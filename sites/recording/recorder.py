@@ -687,12 +687,12 @@ def record_run(recorder: Recorder, run, x_reference=None, *, outcome: bool = Tru
     """
     dt = run.dt
     n = run.steps
-    tx = getattr(run, "true_x", None)
+    tx = run.true_x
     if tx is None and run.sensor_error is not None:
         tx = run.xm - run.sensor_error
     tf = run.true_f
     xr = None if x_reference is None else np.asarray(x_reference, dtype=float)
-    timing = getattr(run, "timing", None)
+    timing = run.timing
     for k in range(n):
         t = k * dt
         recorder.log_trial(k, t, run.xd[k])
