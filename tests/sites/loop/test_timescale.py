@@ -43,6 +43,22 @@ def _run_buffer(buffer, sent, delay, dt=DT):
     return released
 
 
+#: a 3 Hz sine of 2 mm sampled at 1024 Hz, and its exact rates (targets for the rejoin tests)
+SINE_PERIOD, SINE_AMP, SINE_W = 1 / 1024, 2e-3, 2 * np.pi * 3.0
+
+
+def _sine_x(k):
+    return SINE_AMP * np.sin(SINE_W * k * SINE_PERIOD)
+
+
+def _sine_v(k):
+    return SINE_AMP * SINE_W * np.cos(SINE_W * k * SINE_PERIOD)
+
+
+def _sine_a(k):
+    return -SINE_AMP * SINE_W * SINE_W * np.sin(SINE_W * k * SINE_PERIOD)
+
+
 def test_jitter_buffer_turns_random_delay_into_the_playout_delay():
     rng = np.random.default_rng(0)
     n = 2000
@@ -278,13 +294,8 @@ def test_targets_each_a_step_late_are_followed_to_third_order_with_their_rates()
     Taylor extrapolation (error ~ jerk tau^3 / 6, nanometres), never held, never offset, and the
     command's own velocity and acceleration go with it.  (Treating each late target as a rejoin
     after a hold made a staircase of the command and voided a soak.)"""
-    period, amp, w = 1 / 1024, 2e-3, 2 * np.pi * 3.0
-    def x(k):
-        return amp * np.sin(w * k * period)
-    def v(k):
-        return amp * w * np.cos(w * k * period)
-    def a(k):
-        return -amp * w * w * np.sin(w * k * period)
+    period, amp, w = SINE_PERIOD, SINE_AMP, SINE_W
+    x, v, a = _sine_x, _sine_v, _sine_a
     rt = RealTimeTargets(period, extrapolate_s=0.01, hold_s=0.1)
     rt.reset(0.0)
     err = []
@@ -340,13 +351,8 @@ def test_after_a_hold_late_targets_rejoin_with_a_continuous_velocity():
     """The lab fills late targets in before its step: those that end a hold must rejoin like an
     on-time one (they once made the command jump), and the rejoin starts from the hold's own
     velocity, so the command's velocity does not jump, and the rates it reports are its own."""
-    period, amp, w = 1 / 1024, 2e-3, 2 * np.pi * 3.0
-    def x(k):
-        return amp * np.sin(w * k * period)
-    def v(k):
-        return amp * w * np.cos(w * k * period)
-    def a(k):
-        return -amp * w * w * np.sin(w * k * period)
+    period, amp, w = SINE_PERIOD, SINE_AMP, SINE_W
+    x, v, a = _sine_x, _sine_v, _sine_a
     rt = RealTimeTargets(period, extrapolate_s=0.01, hold_s=1.0, rejoin_s=0.02, rejoin_mps=0.05)
     rt.reset(0.0)
     cmd, vel = [], []
