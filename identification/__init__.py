@@ -2,5 +2,6 @@
 
 ``frequency_response``  H1 estimates with coherence, sine responses, equivalent delay
 ``siso``                one actuator: excitation signals, rational fits, the identified model
-``mimo``                several coupled actuators: the transfer matrix and its fit
+``mimo``                several coupled actuators: excitation, the transfer matrix and its model
+``rational_fit``        vector fitting with common poles, state-space realisation, balanced truncation
 """
