@@ -37,7 +37,8 @@ from rths.emulator.setup import benchmark_setup
 from rths.sites.loop.hybrid import run_hybrid
 from rths.sites.loop.local import LocalSite
 from rths.structures.ground_motion import load_record
-from rths.structures.opensees import import_opensees, opensees_substructure
+from rths.structures.opensees import import_opensees
+from rths.structures.opensees_spec import opensees_substructure
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFINITION = ROOT / "examples" / "opensees_steel_frame.toml"

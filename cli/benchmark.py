@@ -223,7 +223,7 @@ class _OpenSeesCase:
         self.sub = None
 
     def __call__(self, case, ag, dt, params):  # noqa: ARG002 - the interface's signature
-        from rths.structures.opensees import opensees_substructure
+        from rths.structures.opensees_spec import opensees_substructure
 
         if self.sub is None:
             spec = self.defn.structure.model_dump(by_alias=True, exclude_none=True)

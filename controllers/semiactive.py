@@ -345,7 +345,7 @@ class CommandShaping:
         if not 0 < range_fraction <= 1:
             raise ValueError(f"range_fraction must be in (0, 1], got {range_fraction!r}")
         self.law, self.driver, self.dt = law, driver, float(dt)
-        self.name = f"{law.name or 'law'}_shaped"
+        self.name = f"{getattr(law, 'name', 'law')}_shaped"   # a law from outside rths may have no name
         self._e = math.exp(-self.dt / driver.time_constant)
         self._range = range_fraction * driver.setpoint_range
         self.reset()

@@ -79,19 +79,22 @@ import sys
 import traceback
 import weakref
 from collections.abc import Iterator, Sequence
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from rths.errors import RthsError, UserError
+from rths.structures.opensees_integrators import (
+    CANONICAL_INTEGRATORS,
+    DEFAULT_INTEGRATOR,
+    DEFAULT_TEST,
+    OPENSEES_INTEGRATORS,
+    STATIC_INTEGRATORS,
+    resolve_integrator,
+)
 
-__all__ = [
-    "INSTALL_HINT", "OPENSEES_INTEGRATORS", "OpenSeesAnalysisError", "OpenSeesSpec",
-    "OpenSeesSubstructure", "import_opensees", "opensees_integrator", "opensees_substructure",
-]
+__all__ = ["INSTALL_HINT", "OpenSeesAnalysisError", "OpenSeesSubstructure", "import_opensees"]
 
 #: what to do when openseespy cannot be imported
 INSTALL_HINT = "install with pip install -e '.[opensees]' and apt-get install libblas3 liblapack3"
@@ -207,142 +210,6 @@ def _one_line(text: str) -> str:
     return " ".join(lines) or "OpenSees gave no reason"
 
 
-# --------------------------------------------------------------------------------------------
-# integrators
-# --------------------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class _Scheme:
-    """An OpenSees transient integrator: positional parameters, how many are required."""
-
-    params: tuple[str, ...] = ()
-    required: int = 0
-    explicit: bool = False
-    defaults: dict[str, float] = field(default_factory=dict)
-    meaning: str = ""
-
-
-#: OpenSees's transient integrators rths sets up by name (each checked to run in openseespy 3.7)
-#: with their positional parameters in OpenSees's order.  ``explicit`` ones need the ``Linear``
-#: algorithm (OpenSees fails them after one Newton iteration).
-OPENSEES_INTEGRATORS: dict[str, _Scheme] = {
-    "Newmark": _Scheme(("gamma", "beta"), 2, defaults={"gamma": 0.5, "beta": 0.25},
-                       meaning="Newmark (1959); gamma = 1/2, beta = 1/4 is the average acceleration"),
-    "HHT": _Scheme(("alpha", "gamma", "beta"), 1,
-                   meaning="Hilber-Hughes-Taylor; OpenSees's alpha in [2/3, 1] is 1 + rths's alpha"),
-    "GeneralizedAlpha": _Scheme(("alphaM", "alphaF", "gamma", "beta"), 2,
-                                meaning="Chung & Hulbert (1993)"),
-    "HHTGeneralized": _Scheme(("rhoInf",), 1, meaning="generalized HHT by spectral radius"),
-    "TRBDF2": _Scheme(meaning="Bathe's composite trapezoidal / 3-point backward scheme"),
-    "Collocation": _Scheme(("theta",), 1, meaning="collocation (theta >= 1)"),
-    "WilsonTheta": _Scheme(("theta",), 1, meaning="Wilson's theta method"),
-    "Houbolt": _Scheme(meaning="Houbolt's backward-difference scheme"),
-    "BackwardEuler": _Scheme(meaning="backward Euler"),
-    "CentralDifference": _Scheme(explicit=True, meaning="central difference method"),
-    "ExplicitDifference": _Scheme(explicit=True, meaning="explicit difference (lumped mass)"),
-    "NewmarkExplicit": _Scheme(("gamma",), 1, explicit=True, defaults={"gamma": 0.5},
-                               meaning="Newmark with beta = 0"),
-    "HHTExplicit": _Scheme(("alpha", "gamma"), 1, explicit=True, meaning="explicit HHT"),
-    "AlphaOS": _Scheme(("alpha", "gamma", "beta"), 1, explicit=True,
-                       meaning="alpha operator splitting (Combescure & Pegon 1997)"),
-    "AlphaOSGeneralized": _Scheme(("rhoInf",), 1, explicit=True,
-                                  meaning="generalized alpha operator splitting"),
-    "KRAlphaExplicit": _Scheme(("rhoInf",), 1, explicit=True, meaning="Kolay & Ricles (2014)"),
-}
-_CANONICAL = {name.lower(): name for name in OPENSEES_INTEGRATORS}
-#: integrators of static analyses, which a script's gravity analysis may leave behind
-_STATIC_INTEGRATORS = {"loadcontrol", "displacementcontrol", "arclength", "arclength1",
-                       "minunbaldispnorm", "hsconstraint", "eqpath"}
-
-_DEFAULT_INTEGRATOR = ("Newmark", (0.5, 0.25), False)
-_DEFAULT_TEST = ("NormDispIncr", 1e-8, 25)
-
-
-def _resolve_integrator(spec: dict) -> tuple[str, tuple, bool]:
-    """``{"name": ..., params...}`` or ``{"name": ..., "args": [...]}`` -> (name, args, explicit)."""
-    spec = dict(spec)
-    name = str(spec.pop("name", "")).strip()
-    args = spec.pop("args", None)
-    explicit = spec.pop("explicit", None)
-    known = ", ".join(OPENSEES_INTEGRATORS)
-    canonical = _CANONICAL.get(name.lower())
-    if canonical is None:
-        if args is None:
-            raise ValueError(f"integrator {name!r} is not one rths knows ({known}); for another "
-                             f"OpenSees integrator give its positional arguments, e.g. "
-                             f"{{name = \"{name or 'X'}\", args = [...], explicit = false}}")
-        if spec:
-            raise ValueError(f"integrator {name!r}: give its parameters in args, not as "
-                             f"{', '.join(sorted(spec))}")
-        return name, tuple(float(a) for a in args), bool(explicit)
-    scheme = OPENSEES_INTEGRATORS[canonical]
-    if explicit is not None and bool(explicit) != scheme.explicit:
-        raise ValueError(f"integrator {canonical} is {'explicit' if scheme.explicit else 'implicit'}; "
-                         f"drop explicit = {str(bool(explicit)).lower()}")
-    if args is not None:
-        if spec:
-            raise ValueError(f"integrator {canonical}: give either args or named parameters")
-        return canonical, tuple(float(a) for a in args), scheme.explicit
-    unknown = sorted(set(spec) - set(scheme.params))
-    if unknown:
-        valid = ", ".join(scheme.params) or "none"
-        raise ValueError(f"integrator {canonical} has no parameter {', '.join(unknown)}; "
-                         f"its parameters are: {valid}")
-    values = {**scheme.defaults, **spec}
-    out = []
-    for i, p in enumerate(scheme.params):
-        if p not in values:
-            if i < scheme.required:
-                raise ValueError(f"integrator {canonical} needs {p} ({scheme.meaning})")
-            break  # optional trailing parameters: OpenSees's own defaults
-        out.append(float(values[p]))
-    missing = [p for p in scheme.params[len(out):] if p in values]
-    if missing:
-        raise ValueError(f"integrator {canonical}: {', '.join(missing)} needs "
-                         f"{', '.join(scheme.params[:scheme.params.index(missing[0])])} too "
-                         f"(OpenSees takes them in this order)")
-    return canonical, tuple(out), scheme.explicit
-
-
-def opensees_integrator(name: str, **params: float) -> dict:
-    """The OpenSees integrator equal to an rths integrator on a linear model.
-
-    ``newmark`` (``beta``, ``gamma``) and ``caam`` are OpenSees's ``Newmark``; ``hht-alpha``
-    (rths's ``alpha`` in [-1/3, 0]) is ``HHT`` with OpenSees's ``alpha = 1 + alpha``; ``cdm`` is
-    ``CentralDifference`` (same displacements and velocities from a record that starts at zero;
-    OpenSees's acceleration is the backward difference of its velocities, rths's the equilibrium
-    one).  ``tests/structures/test_opensees.py`` checks each against the built-in scheme.
-    OpenSees's NewmarkExplicit is not rths's ``newmark-explicit`` in a hybrid test (module notes).
-
-    Returns
-    -------
-    dict
-        The test definition's ``integrator`` table, e.g. ``{"name": "HHT", "alpha": 0.95}``.
-
-    Raises
-    ------
-    ValueError
-        For an rths integrator that has no OpenSees twin (the message lists those that do).
-    """
-    from rths.structures.integrators import INTEGRATORS
-
-    key = str(name).strip().lower()
-    cls = INTEGRATORS.get(key)
-    twins = "cdm, newmark, caam, hht-alpha"
-    if cls is None or key not in twins.split(", "):
-        raise ValueError(f"rths integrator {name!r} has no OpenSees equivalent here; use one of "
-                         f"{twins}, or name an OpenSees integrator in the test definition")
-    unknown = sorted(set(params) - set(cls.params))
-    if unknown:
-        raise ValueError(f"integrator {key!r} has no parameter {', '.join(unknown)}; valid: "
-                         f"{', '.join(cls.params) or 'none'}")
-    p = {**cls.params, **{k: float(v) for k, v in params.items()}}
-    if key == "newmark":
-        return {"name": "Newmark", "gamma": p["gamma"], "beta": p["beta"]}
-    if key == "caam":
-        return {"name": "Newmark", "gamma": 0.5, "beta": 0.25}
-    if key == "hht-alpha":
-        return {"name": "HHT", "alpha": 1.0 + p["alpha"]}
-    return {"name": "CentralDifference"}
 
 
 # --------------------------------------------------------------------------------------------
@@ -531,7 +398,7 @@ class OpenSeesSubstructure:
         self._integrator_spec = None if integrator is None else dict(integrator)
         if self._integrator_spec is not None:
             try:
-                _resolve_integrator(self._integrator_spec)
+                resolve_integrator(self._integrator_spec)
             except ValueError as exc:
                 raise UserError(f"integrator: {exc}") from None
         self._one = self.n_actuators == 1
@@ -643,13 +510,13 @@ class OpenSeesSubstructure:
         """The transient analysis: rths's integrator (or the script's), the script's other
         components where it gave them, defaults suited to the integrator otherwise."""
         if self._integrator_spec is not None:
-            name, args, explicit = _resolve_integrator(self._integrator_spec)
-        elif "integrator" in recorded and str(recorded["integrator"][0]).lower() not in _STATIC_INTEGRATORS:
+            name, args, explicit = resolve_integrator(self._integrator_spec)
+        elif "integrator" in recorded and str(recorded["integrator"][0]).lower() not in STATIC_INTEGRATORS:
             name, args = str(recorded["integrator"][0]), tuple(recorded["integrator"][1:])
-            scheme = OPENSEES_INTEGRATORS.get(_CANONICAL.get(name.lower(), ""))
+            scheme = OPENSEES_INTEGRATORS.get(CANONICAL_INTEGRATORS.get(name.lower(), ""))
             explicit = scheme.explicit if scheme is not None else False
         else:
-            name, args, explicit = _DEFAULT_INTEGRATOR
+            name, args, explicit = DEFAULT_INTEGRATOR
         algorithm = recorded.get("algorithm", ("Linear",) if explicit else ("Newton",))
         if explicit and str(algorithm[0]).lower() != "linear":
             raise UserError(f"integrator {name} is explicit and needs ops.algorithm('Linear'); the "
@@ -658,7 +525,7 @@ class OpenSeesSubstructure:
         ops.constraints(*recorded.get("constraints", ("Transformation",)))
         ops.numberer(*recorded.get("numberer", ("RCM",)))
         ops.system(*recorded.get("system", ("BandGeneral",)))
-        ops.test(*recorded.get("test", _DEFAULT_TEST))
+        ops.test(*recorded.get("test", DEFAULT_TEST))
         ops.algorithm(*algorithm)
         ops.integrator(name, *args)
         ops.analysis("Transient")
@@ -775,7 +642,7 @@ class OpenSeesSubstructure:
             ops.constraints(*recorded.get("constraints", ("Transformation",)))
             ops.numberer("Plain")
             ops.system("FullGeneral")
-            ops.test(*_DEFAULT_TEST)
+            ops.test(*DEFAULT_TEST)
             ops.algorithm("Linear")
             for m, c, kk in ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0)):
                 ops.integrator("GimmeMCK", m, c, kk)
@@ -873,133 +740,3 @@ def _interface_mass(value, n: int) -> np.ndarray:
     if m.shape != (n, n) or not np.all(np.isfinite(m)):
         raise UserError(f"interface_mass must be a scalar, {n} values or a {n}x{n} matrix in kg")
     return m
-
-
-# --------------------------------------------------------------------------------------------
-# the test definition's [structure] table
-# --------------------------------------------------------------------------------------------
-DofPair = tuple[int, int]
-
-
-class OpenSeesSpec(BaseModel):
-    """``[structure]`` of a test definition for an OpenSees model.
-
-    ``opensees`` is the script (relative to the test definition's folder), ``interface`` the
-    ``[node, dof]`` of each actuator, ``integrator`` the transient integrator (a table, see
-    :data:`OPENSEES_INTEGRATORS`, or a name: an OpenSees integrator without parameters to give,
-    or an rths integrator that has an OpenSees twin, :func:`opensees_integrator`), ``record``
-    further DOFs whose displacements are recorded, and ``ground_motion_dof`` the direction of the
-    base excitation.  ``kind = "opensees"`` and ``case`` (the vRTHS benchmark case whose
-    reference response the criteria use) belong to the test definition; the model does not read
-    them.
-    """
-
-    model_config = ConfigDict(extra="forbid")
-
-    kind: Literal["opensees"] = "opensees"
-    case: int | None = Field(None, ge=1, le=4)
-    opensees: str = Field(min_length=1)
-    interface: list[DofPair] = Field(min_length=1)
-    integrator: str | dict[str, Any] | None = None
-    record: list[DofPair] = Field(default_factory=list)
-    ground_motion_dof: int = Field(1, ge=1, le=6)
-
-    @field_validator("interface", "record")
-    @classmethod
-    def _dofs_from_one(cls, pairs: list[DofPair]) -> list[DofPair]:
-        for node, dof in pairs:
-            if dof < 1:
-                raise ValueError(f"dof {dof} of node {node}: OpenSees numbers DOFs from 1")
-        return pairs
-
-    @field_validator("integrator")
-    @classmethod
-    def _integrator_table(cls, value: str | dict | None) -> dict | None:
-        if isinstance(value, str):
-            if value.strip().lower() in _CANONICAL:
-                return {"name": _CANONICAL[value.strip().lower()]}
-            try:
-                return opensees_integrator(value)
-            except ValueError as exc:
-                raise ValueError(f"{exc}; OpenSees integrators: {', '.join(OPENSEES_INTEGRATORS)}") from None
-        return value
-
-    @model_validator(mode="after")
-    def _integrator_known(self) -> OpenSeesSpec:
-        if self.integrator is not None:
-            if "name" not in self.integrator:
-                raise ValueError('integrator needs a name, e.g. {name = "Newmark", gamma = 0.5, '
-                                 'beta = 0.25}')
-            _resolve_integrator(self.integrator)
-        return self
-
-
-#: how to fix each field of the spec, quoted in its errors
-_FIXES = {
-    "opensees": 'name the openseespy model script, e.g. opensees = "model.py"',
-    "interface": "give one [node, dof] per actuator, e.g. interface = [[1, 1]]",
-    "record": "give [node, dof] pairs, e.g. record = [[2, 1], [3, 1]]",
-    "integrator": 'e.g. integrator = {name = "Newmark", gamma = 0.5, beta = 0.25}',
-    "ground_motion_dof": "the direction of the base excitation, 1 (x) by default",
-    "kind": 'an OpenSees model is kind = "opensees"',
-    "case": "the vRTHS benchmark case 1..4 whose reference the criteria use",
-}
-
-
-def _spec_error(exc: ValidationError, table: str) -> UserError:
-    lines = []
-    for err in exc.errors():
-        loc = err["loc"]
-        where = ".".join(str(p) for p in loc)
-        msg = err["msg"].removeprefix("Value error, ")
-        if err["type"] == "extra_forbidden":
-            msg = f"unknown field; the fields are {', '.join(OpenSeesSpec.model_fields)}"
-        if not loc:  # the model-level check is the integrator's
-            where = "integrator"
-        fix = None if err["type"] == "extra_forbidden" else _FIXES.get(str(loc[0]) if loc else "integrator")
-        lines.append(f"[{table}] {where}: {msg}" + (f" ({fix})" if fix else ""))
-    return UserError("; ".join(lines))
-
-
-def opensees_substructure(spec: dict, base_dir: str | Path, ground_motion, dt: float, *,
-                          interface_mass=0.0, n_steps: int | None = None,
-                          table: str = "structure") -> OpenSeesSubstructure:
-    """Build an :class:`OpenSeesSubstructure` from a test definition's ``[structure]`` table.
-
-    Parameters
-    ----------
-    spec : dict
-        ``{"opensees": "model.py", "interface": [[node, dof], ...], "integrator": {...},
-        "record": [[node, dof], ...], "ground_motion_dof": 1}`` (see :class:`OpenSeesSpec`); the
-        test definition's ``kind`` and ``case`` may be in it.
-    base_dir : str or Path
-        Folder the script path is relative to (the test definition's).
-    ground_motion : GroundMotion or array_like or None
-        The scaled record (resampled to ``1/dt`` here) or samples at ``dt``.
-    dt : float
-        Step of the test (s).
-    interface_mass : float or array_like
-        The experimental substructure's mass at the interface DOFs (``[experimental]``'s
-        specimen ``me``), whose inertial load the numerical side carries.
-    n_steps : int, optional
-        Steps of the test (default: the record's length).
-    table : str
-        Name of the table, for error messages.
-
-    Raises
-    ------
-    rths.errors.UserError
-        Naming the field and its fix for a wrong spec, a missing script or a script that fails.
-    """
-    try:
-        parsed = OpenSeesSpec.model_validate(spec)
-    except ValidationError as exc:
-        raise _spec_error(exc, table) from None
-    script = Path(base_dir) / parsed.opensees
-    if not script.is_file():
-        raise UserError(f"[{table}] opensees: no such file {script} ({_FIXES['opensees']}, relative "
-                        f"to {Path(base_dir)})")
-    return OpenSeesSubstructure(script, parsed.interface, dt, ground_motion=ground_motion,
-                                n_steps=n_steps, integrator=parsed.integrator, record=parsed.record,
-                                ground_motion_dof=parsed.ground_motion_dof,
-                                interface_mass=interface_mass)

@@ -90,7 +90,7 @@ def build_numerical(defn: TestDefinition) -> NumericalModel:
     ag = load_ground_motion(defn)
     dt = defn.dt
     if st.kind == "opensees":
-        from rths.structures.opensees import opensees_substructure
+        from rths.structures.opensees_spec import opensees_substructure
 
         spec = st.model_dump(by_alias=True, exclude_none=True)
         plant = defn.plant()

@@ -32,7 +32,9 @@ from rths.seams import NumericalSubstructure
 from rths.structures.benchmark import vrths_case
 from rths.structures.ground_motion import elcentro
 from rths.structures.integrators import make_integrator
-from rths.structures.opensees import OpenSeesAnalysisError, OpenSeesSubstructure, opensees_integrator, opensees_substructure
+from rths.structures.opensees import OpenSeesAnalysisError, OpenSeesSubstructure
+from rths.structures.opensees_integrators import opensees_integrator
+from rths.structures.opensees_spec import opensees_substructure
 from rths.structures.substructure import IntegratedSubstructure
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
