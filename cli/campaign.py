@@ -41,16 +41,12 @@ def _load(args):
 
     if args.records_dir is None:
         return load_campaign(args.file)
-    import tomllib
     from pathlib import Path
 
+    from rths.config.loader import read_toml_file
+
     p = Path(args.file)   # read the raw table, override records_dir, validate once
-    if not p.is_file():
-        raise UserError(f"{p}: no such campaign file")
-    try:
-        data = tomllib.loads(p.read_text())
-    except (UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
-        raise UserError(f"{p}: not valid TOML: {exc}") from None
+    data = read_toml_file(p, "campaign")
     if not Path(args.records_dir).is_dir():
         raise UserError(f"--records-dir {args.records_dir}: no such directory")
     data.setdefault("campaign", {})["records_dir"] = str(Path(args.records_dir).resolve())

@@ -1,4 +1,6 @@
 """rths.config: what a user writes down, read and validated in one place.
 
+``loader``      one TOML loader and one validation-error formatter for every file a user writes
 ``definition``  test definitions: one TOML file says what a hybrid test is, for every site
+``registry``    the structure kinds a definition names, resolved to the plug-ins that serve them
 """

@@ -37,12 +37,12 @@ import hashlib
 import json
 import math
 import re
-import tomllib
 from pathlib import Path
 from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
+from rths.config.loader import read_toml_file, validation_message
 from rths.errors import UserError
 
 __all__ = ["TestDefinition", "load_test", "parse_test", "default_test", "dump_toml", "digest",
@@ -436,43 +436,15 @@ class TestDefinition(_Section):
         return apply_overrides(self, **changes) if changes else self
 
 
-def _message(exc: ValidationError, source: str) -> str:
-    lines = []
-    for err in exc.errors()[:3]:
-        where = ".".join(str(p) for p in err["loc"]) or "file"
-        msg = err["msg"].removeprefix("Value error, ")
-        if err["type"] == "extra_forbidden":
-            msg = "unknown field; remove it or check its spelling (see examples/vrths_case1.toml)"
-        elif err["type"] == "literal_error":
-            msg = f"{msg} (got {err.get('input')!r})"
-        lines.append(f"{where}: {msg}")
-    more = len(exc.errors()) - 3
-    return f"{source}: " + "; ".join(lines) + (f" (and {more} more)" if more > 0 else "")
-
-
 def parse_test(data: dict, source: str = "test definition", base_dir: str | Path | None = None) -> TestDefinition:
     """A :class:`TestDefinition` from a dict; :class:`UserError` names every wrong field."""
     try:
         defn = TestDefinition.model_validate(data)
     except ValidationError as exc:
-        raise UserError(_message(exc, source)) from None
+        raise UserError(validation_message(exc, source, "examples/vrths_case1.toml")) from None
     if base_dir is not None:
         defn.base_dir = str(base_dir)
     return defn
-
-
-def read_toml_file(path: str | Path, what: str) -> dict:
-    """The table of a TOML file (a test definition, a campaign); one line names the file and the
-    problem when it is missing, not text or not TOML."""
-    p = Path(path)
-    if not p.is_file():
-        raise UserError(f"{p}: no such {what} file")
-    try:
-        return tomllib.loads(p.read_text())
-    except UnicodeDecodeError:
-        raise UserError(f"{p}: not a text file; a {what} is TOML") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise UserError(f"{p}: not valid TOML: {exc}") from None
 
 
 def load_test(path: str | Path) -> TestDefinition:

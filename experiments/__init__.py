@@ -24,8 +24,9 @@ set-point carried over zenoh with every trial to the lab.  Each has its benchmar
 
 from __future__ import annotations
 
-import tomllib
 from pathlib import Path
+
+from rths.config.loader import read_toml_file
 
 __all__ = ["experiment_kind", "run_experiment", "EXPERIMENTS"]
 
@@ -62,7 +63,7 @@ def run_experiment(path: str | Path, kind: str, run_dir: Path) -> dict:
     from rths.experiments.multi_actuator import from_definition, run_multi_actuator_benchmark
 
     records: dict = {}
-    result = run_multi_actuator_benchmark(from_definition(tomllib.loads(path.read_text())), records=records)
+    result = run_multi_actuator_benchmark(from_definition(read_toml_file(path, "test definition")), records=records)
     try:
         from rths.experiments.multi_actuator_plots import save_all
 

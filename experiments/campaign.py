@@ -50,6 +50,7 @@ from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
+from rths.config.loader import read_toml_file, validation_message
 from rths.errors import UserError
 
 __all__ = ["Campaign", "load_campaign", "parse_campaign", "expand", "make_tasks", "run_task", "execute",
@@ -222,25 +223,12 @@ class Campaign(BaseModel):
         return p if p.is_absolute() or self.base_dir is None else Path(self.base_dir) / p
 
 
-def _message(exc: ValidationError, source: str) -> str:
-    lines = []
-    for err in exc.errors()[:3]:
-        where = ".".join(str(p) for p in err["loc"] if not str(p).startswith(("function-after", "union", "str")))
-        where = where or "file"
-        msg = err["msg"].removeprefix("Value error, ")
-        if err["type"] == "extra_forbidden":
-            msg = "unknown field; remove it or check its spelling (see examples/campaign_controller_comparison.toml)"
-        lines.append(f"{where}: {msg}")
-    more = len(exc.errors()) - 3
-    return f"{source}: " + "; ".join(lines) + (f" (and {more} more)" if more > 0 else "")
-
-
 def parse_campaign(data: dict, source: str = "campaign", base_dir: str | Path | None = None) -> Campaign:
     """A :class:`Campaign` from a dict; :class:`UserError` names each wrong field and the fix."""
     try:
         c = Campaign.model_validate(data)
     except ValidationError as exc:
-        raise UserError(_message(exc, source)) from None
+        raise UserError(validation_message(exc, source, "examples/campaign_controller_comparison.toml")) from None
     c.base_dir = None if base_dir is None else str(base_dir)
     c.source = source
     for rec in c.axes.records:
@@ -259,7 +247,6 @@ def parse_campaign(data: dict, source: str = "campaign", base_dir: str | Path | 
 
 def load_campaign(path: str | Path) -> Campaign:
     """Read a campaign file (TOML); one line names the file and the problem."""
-    from rths.config.definition import read_toml_file
 
     p = Path(path)
     return parse_campaign(read_toml_file(p, "campaign"), str(p), base_dir=p.resolve().parent)

@@ -41,6 +41,7 @@ from dataclasses import asdict, dataclass, field, fields, replace
 import numpy as np
 
 from rths.analysis.criteria import nrms, peak_error, tracking_delay
+from rths.config.loader import read_toml_file
 from rths.emulator.degrading import DegradingFrame, DegradingTransferSystem, StiffnessDegradation
 
 __all__ = ["MultiActuatorTest", "run_multi_actuator_benchmark", "run_can_check",
@@ -509,12 +510,11 @@ def run_cli(args) -> int:
     """``rths benchmark multi-actuator``: run, print the table, write JSON and plots."""
     import json
     import sys
-    import tomllib
     from pathlib import Path
 
     test = MultiActuatorTest()
     if args.definition:
-        test = from_definition(tomllib.loads(Path(args.definition).read_text()))
+        test = from_definition(read_toml_file(args.definition, "test definition"))
     over = {k: v for k, v in (("record", args.record), ("scale", args.scale), ("duration_s", args.duration),
                               ("seed", args.seed)) if v is not None}
     test = replace(test, **over)

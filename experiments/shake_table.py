@@ -22,7 +22,6 @@ velocity and force limits, whichever binds), one scale per record for every spec
 from __future__ import annotations
 
 import time
-import tomllib
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -33,6 +32,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from rths.analysis.criteria import nrms, peak_error
 from rths.analysis.response_spectrum import SPECTRUM_BAND_S, spectrum_error
+from rths.config.loader import read_toml_file
 from rths.controllers.shake_table import (
     TABLE_CONTROLLERS,
     TableIdentification,
@@ -571,10 +571,7 @@ class ShakeTableDefinition(BaseModel):
 def load_definition(path) -> ShakeTableDefinition:
     """Read and validate a shake-table test definition (TOML); a bad field is one clear error."""
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise UserError(f"{path}: not valid TOML: {exc}") from None
+    data = read_toml_file(path, "shake-table test definition")
     try:
         defn = ShakeTableDefinition.model_validate(data)
     except ValidationError as exc:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from rths.config.loader import read_toml_file
 from rths.emulator.damper_transfer_system import (
     DAMPER_LIMITS,
     damper_setup,
@@ -72,17 +73,13 @@ def run_definition(definition, base_dir: str | Path | None = None) -> dict:
     dict
         ``{"test", "strategy", "record", "metrics"}``.
     """
-    import tomllib
 
     from rths.errors import UserError
     from rths.structures.ground_motion import GroundMotion, load_record
 
     if not isinstance(definition, dict):
         path = Path(definition)
-        try:
-            definition = tomllib.loads(path.read_text())
-        except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
-            raise UserError(f"test definition {path}: {exc}") from None
+        definition = read_toml_file(path, "test definition")
         base_dir = path.resolve().parent if base_dir is None else base_dir
     d = _definition_sections(definition)
     test, structure, exp = d.get("test", {}), d.get("structure", {}), d.get("experimental", {})
