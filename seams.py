@@ -38,7 +38,7 @@ References
 from __future__ import annotations
 
 import math
-from typing import Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -49,7 +49,7 @@ __all__ = ["Trial", "NumericalSubstructure", "ExperimentalSite", "ExperimentalSe
 NO_DEADLINE = math.inf
 
 #: desired displacement, velocity and acceleration of the actuator DOFs (floats or 1-D arrays)
-Trial = tuple
+Trial = tuple[Any, Any, Any]
 
 
 @runtime_checkable
@@ -113,8 +113,9 @@ class ExperimentalSite(Protocol):
     void: bool
     void_reason: str | None
 
-    def reset(self) -> None:
-        """Actuators at rest, controller and history cleared, ready for step 0."""
+    def reset(self, period: float = 0.0) -> None:
+        """Actuators at rest, controller and history cleared, ready for step 0; ``period`` > 0
+        announces a real-time run at that step period (0: lockstep)."""
         ...
 
     def set_trial(self, k: int, xd, vd=None, ad=None, aux=None) -> None:

@@ -304,7 +304,15 @@ class LoopTiming:
 
 @dataclass
 class HybridResult:
-    """What one run of the hybrid loop produced (arrays over the steps that ran)."""
+    """What one run of a hybrid loop produced: the one record of every loop (arrays over what ran).
+
+    As python-control's ``TimeResponseData`` serves all its simulators, this serves the lockstep
+    and real-time loop (:func:`run_hybrid`), the link policies (:mod:`rths.sites.loop.link_sim`)
+    and the multi-rate loop; the batched loop keeps one per run it keeps whole.  The tracking
+    arrays (``xd``, ``xm``, ``fm``, ``u``, ``true_x``, ``true_f``) run at the actuator's period
+    ``dt``, ``x_hybrid`` at the numerical step ``dt_step``; the two are the same in the plain loop.
+    :meth:`to_dict` gives it as JSON.
+    """
 
     dt: float
     xd: np.ndarray          # (N,) or (N, n_act) desired actuator displacement (trial)
@@ -319,14 +327,62 @@ class HybridResult:
     wall_s: float = 0.0
     timing: LoopTiming | None = None
     meta: dict = field(default_factory=dict)
+    #: the numerical step (s) when it is not the actuator period (link policies, multi-rate)
+    dt_step: float | None = None
+    #: the loop that ran: "hybrid", or a link policy ("realtime", "predicted", "continuous"), "multirate"
+    policy: str = "hybrid"
+    #: what the loop counted (late targets, holds, extrapolated ticks, ...), JSON-ready numbers
+    counters: dict = field(default_factory=dict)
+    #: what happened during the run (late-target events), as dicts
+    events: list = field(default_factory=list)
 
     @property
     def steps(self) -> int:
+        """Numerical steps recorded (``x_hybrid``)."""
+        return len(self.x_hybrid)
+
+    @property
+    def ticks(self) -> int:
+        """Actuator periods recorded (``xd``, ``xm``, ``fm``); ``steps`` in the plain loop."""
         return len(self.xd)
 
     @property
+    def step_s(self) -> float:
+        """The numerical step (s): ``dt_step``, else ``dt``."""
+        return self.dt if self.dt_step is None else self.dt_step
+
+    @property
     def t(self) -> np.ndarray:
-        return np.arange(self.steps) * self.dt
+        """Times of the tracking arrays (s)."""
+        return np.arange(self.ticks) * self.dt
+
+    @property
+    def sim_s(self) -> float:
+        """Simulated time the numerical substructure covered (s)."""
+        return max(0, self.steps - 1) * self.step_s
+
+    @property
+    def lab_s(self) -> float:
+        """Time the experimental site ran (s): actuator periods times the period."""
+        return self.ticks * self.dt
+
+    @property
+    def slowdown(self) -> float:
+        """Lab time over simulated time (1: real time; nan for a run of one step)."""
+        return self.lab_s / self.sim_s if self.sim_s > 0 else math.nan
+
+    def to_dict(self, arrays: bool = False) -> dict:
+        """The run as JSON-ready values: its figures, counters and events, and with ``arrays``
+        the recorded arrays as lists (non-finite numbers as None)."""
+        out = {"policy": self.policy, "dt": self.dt, "dt_step": self.step_s, "steps": self.steps,
+               "ticks": self.ticks, "void": bool(self.void), "void_reason": self.void_reason,
+               "wall_s": self.wall_s, "sim_s": self.sim_s, "lab_s": self.lab_s, "slowdown": self.slowdown,
+               "counters": self.counters, "events": self.events, "meta": self.meta,
+               "timing": None if self.timing is None else self.timing.summary()}
+        if arrays:
+            for name in ("xd", "xm", "fm", "u", "x_hybrid", "true_x", "true_f"):
+                out[name] = getattr(self, name)
+        return _jsonable(out)
 
     @property
     def sensor_error(self) -> np.ndarray | None:
@@ -349,6 +405,21 @@ class HybridResult:
         if self.void:
             crit["void_reason"] = self.void_reason
         return crit
+
+
+def _jsonable(value):
+    """``value`` with numpy's scalars and arrays as Python numbers and lists, non-finite floats as None."""
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return _jsonable(value.tolist())
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
 
 
 #: the name the lockstep runner used; the record is the same

@@ -3,6 +3,7 @@ beyond the critical delay plain realtime goes unstable as predicted; predicted (
 buffer) and continuous complete."""
 
 import copy
+import json
 
 import numpy as np
 import pytest
@@ -13,8 +14,17 @@ from rths.bus.link_model import WanProfile
 from rths.controllers import make_controller
 from rths.emulator import BENCHMARK_PARAMS
 from rths.emulator.setup import benchmark_setup
+from rths.seams import ExperimentalSite
 from rths.sites.loop.hybrid import run_hybrid
-from rths.sites.loop.link_sim import continuous_pace, probe_round_trip, simulate_continuous, simulate_predicted, simulate_realtime
+from rths.sites.loop.link_sim import (
+    ClockedLinkSite,
+    ContinuousLinkSite,
+    continuous_pace,
+    probe_round_trip,
+    simulate_continuous,
+    simulate_predicted,
+    simulate_realtime,
+)
 from rths.sites.loop.local import LocalSite
 from rths.sites.loop.timescale import ModelLab
 from rths.structures.benchmark import reference_response, vrths_case
@@ -125,3 +135,22 @@ def test_continuous_completes_over_a_long_link_and_reports_its_slowdown(model):
     got = run.criteria(reference_response(CASE, BENCHMARK_PARAMS, ag16, ratio * DT))
     base = evaluate(DT, local.xd, local.xm, local.x_hybrid, xr_local)
     assert got["J4"] < base["J4"]
+
+
+def test_the_policies_are_experimental_sites_that_run_hybrid_drives():
+    """The link policies are sites behind the one seam; their runs are the one result type,
+    whose JSON form reads back (no NaN, numpy numbers as Python's)."""
+    ctrl = make_controller("pi-lead", DT)
+    assert isinstance(ClockedLinkSite(benchmark_setup(dt=DT), ctrl, NONE, NONE, 10), ExperimentalSite)
+    assert isinstance(ContinuousLinkSite(benchmark_setup(dt=DT), ctrl, NONE, NONE, 10, 4, 4 * DT), ExperimentalSite)
+    link = WanProfile(delay_ms=2.0, distribution="constant")
+    run = simulate_continuous(_numerical(0.5, ratio=4, integrator="cr")[0], benchmark_setup(dt=DT, seed=1), ctrl,
+                              link, link, 4)
+    assert run.policy == "continuous" and run.dt_step == 4 * DT and run.ticks > run.steps
+    back = json.loads(json.dumps(run.to_dict(arrays=True), allow_nan=False))
+    assert back["steps"] == run.steps and back["ticks"] == len(back["xd"]) == run.ticks
+    assert back["counters"]["pace"] == 4 and back["slowdown"] == pytest.approx(run.slowdown)
+    np.testing.assert_array_equal(back["x_hybrid"], run.x_hybrid)
+    # the lab held while each target crossed the 4 ms round trip: 2 ms each way, 16 periods of
+    # 1/4096 s per target at most, so the run is slower than the 4 planned periods per step
+    assert run.lab_s > run.sim_s
