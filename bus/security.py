@@ -219,6 +219,16 @@ class SiteFiles:
         return cert
 
 
+    def expiries(self) -> list[tuple[Path, str, _dt.datetime]]:
+        """``(file, common name, not valid after)`` of the site's certificate and of the test's CA."""
+        out = []
+        for path in (self.certificate, self.ca_certificate):
+            cert = _read_certificate(path)
+            names = cert.subject.get_attributes_for_oid(NameOID.COMMON_NAME)
+            out.append((path, str(names[0].value) if names else "", cert.not_valid_after_utc))
+        return out
+
+
 def _read_certificate(path: Path) -> x509.Certificate:
     try:
         return x509.load_pem_x509_certificate(path.read_bytes())

@@ -14,10 +14,10 @@ from rths.cli.common import (
     check_output,
     load_scaled_record,
     nonnegative_int,
+    Progress,
     parse_options,
     rate,
     seed,
-    show_progress,
     written,
 )
 from rths.errors import UserError
@@ -60,7 +60,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="run the transfer system behind a CAN wire (virtual:NAME, udp:, socketcan:vcan0)")
     v.add_argument("--json", metavar="FILE", help="write the results as JSON")
     v.add_argument("--plot", metavar="PNG", help="plot tracking and hybrid-vs-reference response of the nominal runs")
-    v.add_argument("--quiet", action="store_true", help="no progress bar (it shows only on a terminal anyway)")
+    v.add_argument("--quiet", action="store_true", help="no progress (a bar on a terminal, a status line every 5 s otherwise)")
     v.set_defaults(func=run)
     from rths.cli.mr_damper import add_benchmark_parser as add_mr_damper
     from rths.experiments import multi_actuator, shake_table
@@ -143,15 +143,11 @@ def format_table(result: dict) -> str:
 
 
 def _progress_bar(total: int, quiet: bool):
-    if not show_progress(quiet):
-        return None, lambda: None
-    from tqdm import tqdm
-
-    bar = tqdm(total=total, unit="run", file=sys.stderr, desc="vrths")
+    """The cases as they finish: a bar on a terminal, status lines otherwise."""
+    bar = Progress("rths benchmark vrths", total, unit="run", desc="vrths", quiet=quiet)
 
     def update(case, i, n, crit):
-        bar.set_postfix_str(f"case {case} run {i + 1}/{n} J2={crit.get('J2') or float('nan'):.2f}%")
-        bar.update(1)
+        bar.update(bar.done + 1, f"case {case} run {i + 1}/{n} J2 {crit.get('J2') or float('nan'):.2f} %")
 
     return update, bar.close
 

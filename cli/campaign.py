@@ -7,7 +7,7 @@ import json
 import re
 import sys
 
-from rths.cli.common import FORMATTER, check_output, nonnegative_int, show_progress, written
+from rths.cli.common import FORMATTER, Progress, check_output, nonnegative_int, written
 from rths.errors import UserError
 
 _ADDRESS = re.compile(r"^(tcp|tls|inproc|ucx|ws|wss)://\S+$")
@@ -32,7 +32,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--records-dir", metavar="DIR", help="folder of the record files (overrides campaign.records_dir)")
     p.add_argument("--json", metavar="FILE", help="write every run's result and the table as JSON")
     p.add_argument("--table", metavar="FILE.md", help="write the table as Markdown")
-    p.add_argument("--quiet", action="store_true", help="no progress bar (it shows only on a terminal anyway)")
+    p.add_argument("--quiet", action="store_true", help="no progress (a bar on a terminal, a status line every 5 s otherwise)")
     p.set_defaults(func=run)
 
 
@@ -67,16 +67,11 @@ def run(args) -> int:
         except ImportError:
             raise UserError("rths campaign runs on dask.distributed, which is not installed: "
                             "pip install 'rths[campaign]' (or run with --workers 0)") from None
-    bar = None
-    progress = None
-    if show_progress(args.quiet):
-        from tqdm import tqdm
+    bar = Progress(f"rths campaign {campaign.campaign.name}", 0, unit="run", desc=campaign.campaign.name,
+                   quiet=args.quiet)
 
-        bar = tqdm(total=0, unit="run", file=sys.stderr, desc=campaign.campaign.name)
-
-        def progress(done, total):
-            bar.total = total
-            bar.update(done - bar.n)
+    def progress(done, total):
+        bar.update(done, total=total)
 
     def log(message: str) -> None:
         if not args.quiet:
@@ -85,8 +80,7 @@ def run(args) -> int:
     try:
         result = execute(campaign, workers=args.workers, scheduler=args.scheduler, progress=progress, log=log)
     finally:
-        if bar is not None:
-            bar.close()
+        bar.close()
     table = markdown_table(result["table"])
     print(table, end="")
     runs = result["runs"]

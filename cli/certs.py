@@ -34,13 +34,29 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
+def _remaining(until) -> str:
+    """``29 d 23 h`` / ``5 h 12 min`` / ``expired``: how long a certificate has left."""
+    import datetime as dt
+
+    left = (until - dt.datetime.now(dt.timezone.utc)).total_seconds()
+    if left <= 0:
+        return "expired"
+    days, rest = divmod(int(left), 86400)
+    hours, rest = divmod(rest, 3600)
+    return f"{days} d {hours} h" if days else f"{hours} h {rest // 60} min"
+
+
 def run(args) -> int:
     from rths.bus.security import SiteFiles, certs_main, probe_tls
 
     if args.check is not None:
+        if not args.valid_for >= 0:
+            raise UserError(f"--valid-for {args.valid_for:g}: hours the certificates must stay valid, 0 or more")
         files = SiteFiles.load(args.check, valid_for=args.valid_for * 3600.0)
-        print(f"{files.site}: {files.certificate} (issued by {files.ca_certificate}) valid for the next "
-              f"{args.valid_for:g} h")
+        print(f"{files.site}: {files.certificate} (issued by {files.ca_certificate}) is valid for at least the "
+              f"next {args.valid_for:g} h (--valid-for)")
+        for path, name, until in files.expiries():
+            print(f"  {path.name}: {name!r} expires {until:%Y-%m-%d %H:%M} UTC, in {_remaining(until)}")
         if args.probe:
             if not args.expect:
                 raise UserError("--probe needs --expect SITE: the site that must answer at that endpoint")

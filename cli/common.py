@@ -1,5 +1,6 @@
 """What the ``rths`` commands share: argument types that name the flag and the fix, output paths
-checked before any work starts, the ground-motion flags, progress only on a terminal.
+checked before any work starts, the ground-motion flags, progress (a bar on a terminal, status
+lines in a log).
 
 Every check here runs before the long work of a command, so a typo never loses a campaign.
 """
@@ -16,8 +17,8 @@ from pathlib import Path
 from rths.errors import UserError
 
 __all__ = ["RATE_RANGE", "rate", "seed", "positive", "nonnegative_int", "check_output", "parse_pair", "parse_band",
-           "parse_options", "add_record_arguments", "load_scaled_record", "show_progress", "check_bus",
-           "FORMATTER", "written"]
+           "parse_options", "add_record_arguments", "load_scaled_record", "show_progress", "Progress",
+           "check_bus", "FORMATTER", "written"]
 
 #: loop rates rths accepts (Hz): a benchmark runs at 4096; below 64 Hz an actuator loop is not one
 RATE_RANGE = (64.0, 65536.0)
@@ -177,6 +178,57 @@ def load_scaled_record(args, *, scale: bool = True):
 def show_progress(quiet: bool) -> bool:
     """Progress bars only on a terminal, and never with ``--quiet``."""
     return not quiet and sys.stderr.isatty()
+
+
+class Progress:
+    """Long work's progress: a bar on a terminal, otherwise a status line every ``every_s``
+    seconds (and at the end) that a log keeps; nothing with ``--quiet``.
+
+    ``Progress("rths campaign", 40, unit="run")`` prints ``rths campaign: 12/40 runs done,
+    28 remaining (30 %)``; :meth:`update` takes the count done and, optionally, what is running.
+    """
+
+    def __init__(self, prog: str, total: int, *, unit: str = "run", desc: str | None = None, quiet: bool = False,
+                 every_s: float = 5.0) -> None:
+        self.prog, self.total, self.unit, self.every_s = prog, int(total), unit, every_s
+        self.quiet = quiet
+        self.done, self.note = 0, ""
+        self._last = -math.inf
+        self.bar = None
+        if not quiet and sys.stderr.isatty():
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=self.total, unit=unit, file=sys.stderr, desc=desc or prog)
+
+    def update(self, done: int, note: str = "", total: int | None = None) -> None:
+        """``done`` units finished (of ``total``, when it changes); ``note``: what runs now."""
+        import time
+
+        self.done, self.note = int(done), note
+        if total is not None:
+            self.total = int(total)
+        if self.bar is not None:
+            self.bar.total = self.total
+            if note:
+                self.bar.set_postfix_str(note, refresh=False)
+            self.bar.update(self.done - self.bar.n)
+        elif not self.quiet:
+            now = time.monotonic()
+            if now - self._last >= self.every_s or self.done >= self.total:
+                self._last = now
+                print(self.line(), file=sys.stderr, flush=True)
+
+    def line(self) -> str:
+        """The status line: done, remaining, percent, and what runs now."""
+        left = max(self.total - self.done, 0)
+        pct = 100 * self.done / self.total if self.total else 100.0
+        return (f"{self.prog}: {self.done}/{self.total} {self.unit}s done, {left} remaining ({pct:.0f} %)"
+                + (f"; {self.note}" if self.note else ""))
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+            self.bar = None
 
 
 def check_bus(url: str | None, flag: str = "--bus") -> None:

@@ -21,8 +21,8 @@ from rths.cli.common import (
     parse_pair,
     positive,
     rate,
+    Progress,
     seed,
-    show_progress,
     written,
 )
 from rths.errors import UserError
@@ -57,7 +57,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", "--out", dest="json", required=True, metavar="FILE",
                    help="the model file to write (JSON; --out is the old name)")
     p.add_argument("--plot", metavar="FILE", help="save a PNG of data against fit")
-    p.add_argument("--quiet", action="store_true", help="no progress bar (it shows only on a terminal anyway)")
+    p.add_argument("--quiet", action="store_true", help="no progress (a bar on a terminal, a status line every 5 s otherwise)")
     p.set_defaults(func=run)
 
 
@@ -104,11 +104,13 @@ def run(args) -> int:
         from rths.emulator.setup import benchmark_setup
 
         setup = benchmark_setup(params=params, dt=dt, seed=args.seed, noise=True, quantize=True)
+    bar = Progress("rths identify", 0, unit="sample", desc="identification", quiet=args.quiet)
     try:
         res = identify(setup, dt=dt, signal_kind=args.signal, amplitude=args.amplitude, band_hz=band,
                        duration_s=args.duration, orders=orders, fit_band_hz=fit_band, delay=args.delay,
-                       seed=args.seed, progress=show_progress(args.quiet))
+                       seed=args.seed, progress=lambda k, n: bar.update(k, total=n))
     finally:
+        bar.close()
         setup.close()
     model = res.model
     model.meta["setup"] = args.bus or "benchmark (in process)"

@@ -252,26 +252,21 @@ def _stop(procs: dict, timeout: float = 10.0) -> dict:
 class _Progress:
     """A progress bar on a terminal, status lines otherwise (and never with --quiet)."""
 
+    #: the phases that report progress: (bar label, unit, status line)
+    PHASES = {"running": ("run", "step", "step"), "identifying": ("identify", "sample", "identification sample")}
+
     def __init__(self, quiet: bool) -> None:
         self.quiet = quiet
         self.tty = sys.stderr.isatty()
         self.bar = None
+        self._phase = None
         self._last = 0.0
 
     def __call__(self, site: str, state: str, body: dict) -> None:
         if self.quiet:
             return
-        if state == "running" and "k" in body:
-            k, n = body["k"], body["n"]
-            if self.tty:
-                if self.bar is None:
-                    from tqdm import tqdm
-
-                    self.bar = tqdm(total=n, unit="step", unit_scale=True, file=sys.stderr, desc="run")
-                self.bar.update(k - self.bar.n)
-            elif time.monotonic() - self._last > 5.0:
-                self._last = time.monotonic()
-                print(f"rths run: step {k}/{n} ({100 * k / max(n, 1):.0f} %)", file=sys.stderr, flush=True)
+        if state in self.PHASES and "k" in body:
+            self._advance(state, int(body["k"]), int(body["n"]))
             return
         if state in ("running", "ready"):
             return
@@ -279,10 +274,26 @@ class _Progress:
         extra = body.get("reason") or "; ".join(body.get("reasons", []))
         print(f"rths run: {site}: {state}" + (f" ({extra})" if extra else ""), file=sys.stderr, flush=True)
 
+    def _advance(self, phase: str, k: int, n: int) -> None:
+        label, unit, line = self.PHASES[phase]
+        if phase != self._phase:
+            self.close()
+            self._phase, self._last = phase, 0.0
+        if self.tty:
+            if self.bar is None:
+                from tqdm import tqdm
+
+                self.bar = tqdm(total=n, unit=unit, unit_scale=True, file=sys.stderr, desc=label)
+            self.bar.update(k - self.bar.n)
+        elif time.monotonic() - self._last > 5.0:
+            self._last = time.monotonic()
+            print(f"rths run: {line} {k}/{n} ({100 * k / max(n, 1):.0f} %)", file=sys.stderr, flush=True)
+
     def close(self) -> None:
         if self.bar is not None:
             self.bar.close()
             self.bar = None
+        self._phase = None
 
 
 def _summary_text(summary: dict) -> str:
@@ -302,8 +313,10 @@ def _summary_text(summary: dict) -> str:
         lines.append(f"  building ({crit.get('strategy')}): peak drifts {drifts} mm, normalised peak drift "
                      f"{fmt(crit.get('normalised_peak_drift'))} (uncontrolled = 1)")
     lat = loop.get("latency_us") or {}
-    lines.append(f"  steps {loop.get('steps', 0)}, late targets {loop.get('late_targets', 0)}, predicted "
-                 f"{loop.get('predicted_steps', 0)}, missed cycles {loop.get('missed_cycles', 0)}, link round trip "
+    by = f" (as the {loop['steps_by']} site ran them)" if loop.get("steps_by") == "experimental" else ""
+    what = ("trial delay after its scheduled send" if loop.get("latency_kind") == "one way" else "link round trip")
+    lines.append(f"  steps {loop.get('steps', 0)}{by}, late targets {loop.get('late_targets', 0)}, predicted "
+                 f"{loop.get('predicted_steps', 0)}, missed cycles {loop.get('missed_cycles', 0)}, {what} "
                  f"p50 {fmt(lat.get('p50'))} us p99 {fmt(lat.get('p99'))} us max {fmt(lat.get('max'))} us")
     link = summary.get("link") or {}
     if link:
@@ -313,6 +326,11 @@ def _summary_text(summary: dict) -> str:
         smith = loop.get("smith_model_error")
         extra += f", Smith model error {100 * smith:.1f} %" if isinstance(smith, float) and smith == smith else ""
         lines.append(f"  policy {loop['policy']}: held {loop.get('held_steps', 0)} steps{extra}")
+    sec = summary.get("security")
+    if sec:
+        denied = "not counted ([security] audit = true counts them)" if sec.get("denied") is None else sec["denied"]
+        lines.append(f"  security: refused {sec['refused']} peers, denied messages {denied}, duplicate certificates "
+                     f"{sec['duplicates']}" + ("; see summary.json security.examples" if sec["examples"] else ""))
     lines.append(f"  run directory {summary['run_dir']}")
     return "\n".join(lines)
 
@@ -381,7 +399,7 @@ def run(args) -> int:
         raise UserError("--connect is for --attach (coordinating sites started with `rths site`)")
     for injection in injections:
         _check_injection(injection, defn, args.attach)
-    from rths.sites.distributed.secure import session_extra
+    from rths.sites.distributed.secure import merge_security, session_extra
 
     extra = session_extra(defn, "coordinator")
     run_dir = _run_dir(args.runs_dir, defn.test.name)
@@ -465,6 +483,7 @@ def run(args) -> int:
         "link": outcome.link,
         "accepted": outcome.accepted,
         "events": outcome.events,
+        "security": merge_security(outcome.reports),
         "wall_s": time.monotonic() - t0,
         "run_dir": str(run_dir),
     }

@@ -87,6 +87,10 @@ def run(args) -> int:
     if args.role == "emulator":
         return _emulator(defn)
     listen, connect = _endpoints(args, defn, args.role)
+    # zenoh's own log (its refusals among it) into this site's log, before any session opens
+    from rths.bus.zenoh_log import AUDIT_FILTER, DEFAULT_FILTER, ZenohLog
+
+    ZenohLog.install(AUDIT_FILTER if defn.security.audit else DEFAULT_FILTER)
     print(f"rths site {args.role}: test {defn.test.name}, listening on {', '.join(listen) or '-'}"
           + (f", connecting to {', '.join(connect)}" if connect else ""), file=sys.stderr, flush=True)
     if args.role == "numerical":

@@ -321,9 +321,15 @@ class SecuritySection(_Section):
     ``certs``: the directory ``rths certs`` wrote (``<certs>/<site>/`` per site); every site then
     opens its zenoh session with its certificate, trusts only the test's CA and enforces the
     test's access rules, on ``tls/`` endpoints.  Unset: plain TCP on loopback.
+
+    Every site logs and counts the peers it refuses (``summary.json`` ``"security"``);
+    ``audit`` also counts the messages its access control drops, which zenoh reports only in a
+    log line per message (allowed ones too): it costs the link latency (``bench/zenoh_log.py``),
+    so keep it for lockstep tests and for probing a set-up.
     """
 
     certs: str | None = None
+    audit: bool = Field(False, description="count the messages the access control denies (costs a log line per message)")
 
 
 class TestDefinition(_Section):

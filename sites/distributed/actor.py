@@ -78,7 +78,8 @@ class ServeReport:
     late_targets: int = 0               # trials that arrived after their step ran (dropped)
     rejected_messages: int = 0
     timing: dict | None = None          # the real-time loop's figures (rths.sites.loop.hybrid.LoopTiming)
-    link_latency_us: dict | None = None  # daq(k-1) published -> trial(k+1) received
+    link_latency_us: dict | None = None  # daq(k-1) published -> trial(k+1) received (predicted: see below)
+    link_latency_kind: str = "round trip"  # predicted: "one way" (trial received - its scheduled send)
     late_data: dict | None = None       # the late-data monitor's summary (realtime, predicted)
     events: list = field(default_factory=list)   # the first MAX_EVENTS late-data transitions
     events_total: int = 0                          # all of them (every one is in the MCAP events)
@@ -158,7 +159,8 @@ class ActorSite:
         if (clock.period > 0) != self.realtime:
             raise ValueError(f"this site was opened for {'real time' if self.realtime else 'lockstep'}; "
                              f"serve() got a {type(clock).__name__} clock")
-        self._rep = ServeReport(policy=policy.name, xd=StepSeries(n_steps))
+        self._rep = ServeReport(policy=policy.name, xd=StepSeries(n_steps),
+                                link_latency_kind="one way" if policy.name == "predicted" else "round trip")
         self._trials: dict[int, Trial] = {}
         self._seq_check = SequenceChecker(bits=32)
         self._last_seq: int | None = None
@@ -415,11 +417,15 @@ class ActorSite:
             self._rep.late_targets += 1
             self._stale.append((msg.k, msg.xd[0], msg.vd[0], msg.ad[0]))
             return
-        if sent is not None:
-            self._lat.append((time.monotonic_ns() - sent) * 1e-9)
         if buffer is not None:
-            buffer.push(msg.k, msg, self._scheduled_send_s(msg.k), time.time())
+            # predicted: the numerical site sends on its own schedule, not in answer to a daq, so
+            # the link's figure is the trial's delay after its scheduled send (one way)
+            now = time.time()
+            self._lat.append(now - self._scheduled_send_s(msg.k))
+            buffer.push(msg.k, msg, self._scheduled_send_s(msg.k), now)
         else:
+            if sent is not None:
+                self._lat.append((time.monotonic_ns() - sent) * 1e-9)
             self._trials[msg.k] = msg
 
     def _scheduled_send_s(self, k: int) -> float:

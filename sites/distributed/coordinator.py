@@ -116,7 +116,7 @@ class Coordinator:
             return None
         body = msg.body
         state = body.get("state", "?")
-        if state != "running":
+        if state != "running" and not (state == "identifying" and "k" in body):   # not the progress reports
             self._event(site, state, body.get("reason") or body.get("reasons"))
         if self._on_event is not None:
             self._on_event(site, state, body)
@@ -217,8 +217,9 @@ class Coordinator:
 
     def _conclude(self, reports: dict[str, dict]) -> RunOutcome:
         out = self.outcome
-        num, exp = reports.get("numerical"), reports.get("experimental")
+        num, exp = reports.get("numerical") or {}, reports.get("experimental") or {}
         self.watch.update()
+        out.loop = _loop_figures(num, exp)   # a site that left reports nothing: the other's figures stand
         missing = [s for s in SITES if s not in reports]
         if missing:
             gone = [s for s in missing if s in self.watch.gone]
@@ -239,20 +240,28 @@ class Coordinator:
         out.criteria = dict(num.get("criteria") or {})
         if out.criteria.get("J2_floor") is None and exp.get("J2_floor") is not None:
             out.criteria["J2_floor"] = exp["J2_floor"]
-        timing = exp.get("timing") or {}
-        out.loop = {
-            "steps": int(num.get("steps", exp.get("steps", 0))),
-            "late_targets": int(exp.get("late_targets", 0)),
-            "predicted_steps": int(exp.get("predicted_steps", 0)),
-            "missed_cycles": int(timing.get("missed_cycles", 0)),
-            "latency_us": exp.get("link_latency_us") or {"p50": None, "p99": None, "max": None},
-            "tick_lateness_us": timing.get("lateness_us"),
-            "can_latency_us": timing.get("latency_us"),
-            "wall_s": num.get("wall_s"),
-            "policy": exp.get("policy"),
-            "held_steps": int(exp.get("held_steps") or 0),
-            "slowdown": exp.get("slowdown"),
-            "late_data": exp.get("late_data"),
-            "smith_model_error": num.get("smith_model_error"),
-        }
         return out
+
+
+def _loop_figures(num: dict, exp: dict) -> dict:
+    """The loop's figures from the sites' final reports (either may be empty: a killed site sends
+    none, and then the steps are the ones the surviving site ran)."""
+    timing = exp.get("timing") or {}
+    steps = num.get("steps") if num.get("steps") is not None else exp.get("steps", 0)
+    return {
+        "steps": int(steps or 0),
+        "steps_by": "numerical" if num.get("steps") is not None else "experimental" if exp.get("steps") else None,
+        "late_targets": int(exp.get("late_targets", 0)),
+        "predicted_steps": int(exp.get("predicted_steps", 0)),
+        "missed_cycles": int(timing.get("missed_cycles", 0)),
+        "latency_us": exp.get("link_latency_us") or {"p50": None, "p99": None, "max": None},
+        "latency_kind": exp.get("link_latency_kind", "round trip"),
+        "tick_lateness_us": timing.get("lateness_us"),
+        "can_latency_us": timing.get("latency_us"),
+        "wall_s": num.get("wall_s"),
+        "policy": exp.get("policy"),
+        "held_steps": int(exp.get("held_steps") or 0),
+        "slowdown": exp.get("slowdown"),
+        "late_data": exp.get("late_data"),
+        "smith_model_error": num.get("smith_model_error"),
+    }

@@ -25,6 +25,7 @@ from rths.bus.zenoh import Inbox, LivelinessWatch, key
 from rths.config.definition import TestDefinition, digest
 from rths.config.registry import structure_plugin
 from rths.errors import RthsError
+from rths.sites.distributed.secure import security_report
 
 __all__ = ["LabLimits", "emulator_config", "build_setup", "prepare_controller", "check_experimental",
            "serve_experimental", "supervise"]
@@ -125,7 +126,8 @@ def check_experimental(defn: TestDefinition, lab: LabLimits | None = None) -> li
 
 def prepare_controller(defn: TestDefinition, setup, run_dir: Path | None = None, *, progress=None):
     """Identify (if the controller or the ``predicted`` policy needs a model and none is given)
-    and design the controller.
+    and design the controller; ``progress``: True for a bar, or ``progress(k, n)`` during the
+    identification run.
 
     The ``predicted`` policy's Smith predictor runs a model of this site at the numerical site
     (its controller on the identified transfer system), whatever the controller itself needs.
@@ -150,7 +152,7 @@ def prepare_controller(defn: TestDefinition, setup, run_dir: Path | None = None,
             current = idn.current_A
             res = identify(setup, dt=defn.actuator_dt, signal_kind="blwn", amplitude=idn.amplitude_m,
                            band_hz=tuple(idn.band_hz), duration_s=idn.duration_s, orders=tuple(idn.orders),
-                           fit_band_hz=tuple(idn.fit_band_hz), seed=idn.seed, progress=bool(progress),
+                           fit_band_hz=tuple(idn.fit_band_hz), seed=idn.seed, progress=progress or False,
                            aux=None if current is None else [current])
             model = res.model
             model.meta["identified_at"] = "experimental site"
@@ -240,7 +242,8 @@ def serve_experimental(defn: TestDefinition, *, listen: list[str], connect: list
                     try:
                         setup = setup or build_setup(defn, spawn_emulator=spawn_emulator)
                         say({"state": "identifying" if defn.controller.model is None else "designing"})
-                        controller, model_path, model = prepare_controller(defn, setup, run_dir)
+                        controller, model_path, model = prepare_controller(
+                            defn, setup, run_dir, progress=lambda k, n: say({"state": "identifying", "k": k, "n": n}))
                     except (RthsError, ValueError, OSError, TimeoutError) as exc:
                         reasons.append(f"experimental: {exc}")
                 if reasons:
@@ -358,6 +361,7 @@ def _finish(defn: TestDefinition, actor, report, say) -> int:
                           "loss_factor": energy.loss_factor}
     if actor.recorder is not None:   # a full queue is counted and reported, never silent
         body["recording"] = actor.recorder.stats()
+    body["security"] = security_report(defn)
     say(body)
     rec = actor.recorder
     if rec is not None:   # what the next morning's analysis needs that the streams do not carry

@@ -25,6 +25,7 @@ from rths.config.definition import TestDefinition, digest
 from rths.config.registry import structure_plugin
 from rths.errors import LinkSilentError, UserError
 from rths.seams import NumericalSubstructure
+from rths.sites.distributed.secure import security_report
 from rths.sites.loop.hybrid import HybridResult, Lockstep, run_hybrid
 
 __all__ = ["NumericalModel", "build_numerical", "load_ground_motion", "serve_numerical"]
@@ -361,6 +362,7 @@ def _run(defn, model: NumericalModel, session, watch, commands: _Commands, say, 
             recorder.write_metadata("rths.outcome", {"void": bool(run.void), "void_reason": run.void_reason or ""})
     if recorder is not None:   # a full queue is counted and reported, never silent
         body["recording"] = recorder.stats()
+    body["security"] = security_report(defn)
     say(_json_ready(body))
     return 0 if body["outcome"] == "completed" else 1
 

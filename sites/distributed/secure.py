@@ -7,6 +7,12 @@ certificate, trusts only the test's CA, accepts publications only from the peer 
 names the site that owns the key, and listens and connects on ``tls/`` endpoints only.  A peer
 refused at the handshake leaves zenoh with an empty session: :func:`site_session` then fails at
 start, naming the endpoints (:func:`rths.bus.zenoh.open_session` counts the peers).
+
+What a site refuses is logged and counted (:mod:`rths.bus.zenoh_log`): the process routes zenoh's
+log into its own (``rths site`` installs :class:`~rths.bus.zenoh_log.ZenohLog` first thing), a
+:class:`~rths.bus.zenoh_log.LinkWatch` flags a second peer with a certificate already in use, and
+the site's final report carries :func:`security_report`, which ``rths run`` merges into
+``summary.json`` (:func:`merge_security`).
 """
 
 from __future__ import annotations
@@ -15,7 +21,10 @@ from pathlib import Path
 
 from rths.errors import UserError
 
-__all__ = ["site_session", "session_extra", "tls_endpoints"]
+__all__ = ["site_session", "session_extra", "tls_endpoints", "security_report", "merge_security"]
+
+#: the link watches of this process's secured sessions (kept alive with them)
+_WATCHES: list = []
 
 
 def session_extra(defn, site: str) -> dict | None:
@@ -47,4 +56,39 @@ def site_session(defn, site: str, listen: list[str], connect: list[str], **kw):
         if plain:
             raise UserError(f"security.certs is set but the {site} site has plain endpoints {', '.join(plain)}: "
                             "use tls/HOST:PORT in [sites] (or --listen/--connect)")
-    return open_session(listen, connect, extra=extra, **kw)
+    session = open_session(listen, connect, extra=extra, **kw)
+    if extra is not None:
+        from rths.bus.zenoh_log import LinkWatch
+
+        names = [name for subject in extra["access_control"]["subjects"] for name in subject["cert_common_names"]]
+        _WATCHES.append(LinkWatch(session, names))
+    return session
+
+
+def security_report(defn) -> dict | None:
+    """What this site refused, denied and flagged (its final report's ``"security"``), or None
+    without ``[security]``; ``denied`` is None unless ``[security] audit`` counted it."""
+    if not defn.security.certs:
+        return None
+    from rths.bus.zenoh_log import ledger
+
+    report = ledger().summary()
+    report["audit"] = bool(defn.security.audit)
+    if not defn.security.audit:
+        report["denied"] = None
+    return report
+
+
+def merge_security(reports: dict[str, dict]) -> dict | None:
+    """The sites' :func:`security_report` entries as one (``summary.json`` ``"security"``):
+    totals, and every example with the site that saw it."""
+    parts = {site: body["security"] for site, body in reports.items() if (body or {}).get("security")}
+    if not parts:
+        return None
+    audit = all(p.get("audit") for p in parts.values())
+    out: dict = {"refused": sum(p["refused"] for p in parts.values()),
+                 "denied": sum(p["denied"] or 0 for p in parts.values()) if audit else None,
+                 "duplicates": sum(p.get("duplicates", 0) for p in parts.values()), "audit": audit,
+                 "examples": [{"site": site, **ex} for site, p in parts.items() for ex in p.get("examples", [])],
+                 "sites": sorted(parts)}
+    return out

@@ -10,6 +10,8 @@ file the model-based controllers are designed from.
 
 from __future__ import annotations
 
+from typing import Callable
+
 import numpy as np
 
 from rths.controllers.basic import NoCompensation
@@ -27,21 +29,25 @@ BENCHMARK_IDENTIFICATION = {"signal_kind": "blwn", "amplitude": 0.4e-3, "band_hz
                                 "duration_s": 40.0, "orders": (0, 5), "fit_band_hz": (0.25, 80.0)}
 
 
-def run_excitation(setup, u, dt: float, *, progress: bool = False, aux=None) -> tuple[np.ndarray, np.ndarray]:
+def run_excitation(setup, u, dt: float, *, progress: bool | Callable[[int, int], None] = False,
+                   aux=None) -> tuple[np.ndarray, np.ndarray]:
     """Drive an experimental setup with the command sequence ``u``; return measured ``xm, fm``.
 
     ``xm[k], fm[k]`` are the values at the end of the sample during which ``u[k]`` is held.  The
     command goes straight to the setup (controller ``none``) in the hybrid loop; ``aux``, if
     given, is the auxiliary command of every step (an MR damper's constant current).  Raises
     ``ValueError`` if the setup becomes void (a limit was reached): lower the amplitude.
+    ``progress``: True for a progress bar, or ``progress(k, n)`` called about once per percent
+    (the experimental site reports it to the coordinator).
     """
     u = np.asarray(u, dtype=float)
     # one step more, to read the measurement at the end of the last sample
     numerical = PrescribedTrajectory(np.append(u, 0.0), dt)
     if aux is not None:
         numerical.aux = np.asarray(aux, dtype=float).reshape(-1)
-    bar = callback = None
-    if progress:
+    bar = None
+    callback = (lambda k, n: progress(min(k, u.size), u.size)) if callable(progress) else None  # noqa: ARG005
+    if progress is True:
         from tqdm import tqdm
 
         bar = tqdm(total=u.size, desc="identification", unit="sample", unit_scale=True, mininterval=0.5)
@@ -51,6 +57,8 @@ def run_excitation(setup, u, dt: float, *, progress: bool = False, aux=None) -> 
     try:
         res = run_hybrid(numerical, LocalSite(NoCompensation(dt), setup), progress=callback,
                          limits=TargetLimits(displacement=np.inf))
+        if callable(progress) and not res.void:
+            progress(u.size, u.size)   # the loop reports each percent; the end too
     finally:
         if bar is not None:
             bar.close()
@@ -64,7 +72,7 @@ def identify(setup, *, dt: float, signal_kind: str = "blwn", amplitude: float = 
              band_hz: tuple[float, float] = (0.1, 100.0), duration_s: float = 40.0,
              orders: tuple[int, int] = (0, 5), fit_band_hz: tuple[float, float] | None = None,
              delay: bool = False, seed: int = 0, nperseg: int | None = None,
-             progress: bool = False, aux=None) -> IdentificationResult:
+             progress: bool | Callable[[int, int], None] = False, aux=None) -> IdentificationResult:
     """Identify the transfer system behind ``setup`` (Phillips & Spencer 2011, §6.2).
 
     Parameters
@@ -77,8 +85,8 @@ def identify(setup, *, dt: float, signal_kind: str = "blwn", amplitude: float = 
         The excitation (:func:`rths.identification.siso.excitation`).
     orders, fit_band_hz, delay, nperseg
         The fit (:func:`rths.identification.siso.identify_from_record`).
-    progress : bool
-        Show a progress bar while the setup runs.
+    progress : bool or callable
+        Show a progress bar while the setup runs, or call ``progress(k, n)`` about once per percent.
     aux : sequence of float, optional
         The auxiliary command held through the test (an MR damper's current, A).
     """

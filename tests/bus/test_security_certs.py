@@ -233,7 +233,14 @@ def _certs_command(*argv):
 
 def test_rths_certs_check(out, capsys):
     assert _certs_command("--check", str(out / "numerical"), "--valid-for", "24") == 0
-    assert "valid for the next 24 h" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "valid for at least the next 24 h" in printed
+    # each certificate's own expiry, read back from the files (issued for 7 days)
+    for name, path in (("numerical", out / "numerical" / "numerical.pem"), ("rths test CA bench-1", out / "ca" / "ca.pem")):
+        until = _cert(path).not_valid_after_utc
+        assert f"{name!r} expires {until:%Y-%m-%d %H:%M} UTC, in 6 d 23 h" in printed
+    with pytest.raises(UserError, match="--valid-for -1: .* 0 or more"):
+        _certs_command("--check", str(out / "numerical"), "--valid-for", "-1")
     with pytest.raises(UserError, match="expires"):
         _certs_command("--check", str(out / "numerical"), "--valid-for", str(30 * 24))
     with pytest.raises(UserError, match="--test is required"):

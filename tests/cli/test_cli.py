@@ -85,11 +85,15 @@ def short_record(tmp_path):
 def test_benchmark_json_schema(short_record, tmp_path, capsys):
     out = tmp_path / "b.json"
     rc = main(["benchmark", "vrths", "--controller", "pi-lead", "--record", str(short_record),
-               "--scale", "1.0", "--cases", "1,4", "--perturbed", "2", "--json", str(out), "--quiet",
+               "--scale", "1.0", "--cases", "1,4", "--perturbed", "2", "--json", str(out),
                "--plot", str(tmp_path / "b.png")])
     assert rc == 0
     assert (tmp_path / "b.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    table = capsys.readouterr().out
+    printed = capsys.readouterr()
+    table = printed.out
+    # off a terminal, a status line names the case that finished (the first one at once, the last at the end)
+    assert "rths benchmark vrths: 1/6 runs done, 5 remaining (17 %); case 1 run 1/3" in printed.err
+    assert "rths benchmark vrths: 6/6 runs done, 0 remaining (100 %); case 4 run 3/3" in printed.err
     assert "J2_floor" in table and "nominal" in table
     res = json.loads(out.read_text())
     for key in ("controller", "record", "scale", "rate_hz", "wall_s", "sim_s", "cases"):
@@ -134,3 +138,21 @@ def test_bad_controller_option_is_one_clear_line(short_record, opt, needle, caps
                  str(short_record), "--cases", "1", "--quiet"]) == 2
     err = capsys.readouterr().err
     assert needle in err and "Traceback" not in err
+
+
+def test_progress_is_a_status_line_off_a_terminal(capsys, monkeypatch):
+    from rths.cli.common import Progress
+
+    clock = iter([0.0, 1.0, 6.0, 7.0])
+    monkeypatch.setattr("time.monotonic", lambda: next(clock))
+    bar = Progress("rths campaign c", 40, unit="run")
+    for done in (1, 2, 3, 40):     # at once, then not before 5 s, then at 6 s, and the end always
+        bar.update(done, "record elcentro")
+    bar.close()
+    lines = capsys.readouterr().err.splitlines()
+    assert lines == ["rths campaign c: 1/40 runs done, 39 remaining (2 %); record elcentro",
+                     "rths campaign c: 3/40 runs done, 37 remaining (8 %); record elcentro",
+                     "rths campaign c: 40/40 runs done, 0 remaining (100 %); record elcentro"]
+    quiet = Progress("rths campaign c", 4, quiet=True)
+    quiet.update(4)
+    assert capsys.readouterr().err == ""

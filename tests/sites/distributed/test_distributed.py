@@ -4,6 +4,7 @@ the actuators end in HOLD, and sites started by hand find each other."""
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -49,10 +50,19 @@ def _summary(tmp_path, args):
     return code, json.loads(out.read_text())
 
 
-def test_lockstep_over_zenoh_equals_the_in_process_run(tmp_path):
+def test_lockstep_over_zenoh_equals_the_in_process_run(tmp_path, capsys):
     path = _test(tmp_path, controller="model-based-fffb")
-    code, summary = _summary(tmp_path, [path])
+    out = tmp_path / "summary.json"
+    code = main(["run", str(path), "--runs-dir", str(tmp_path / "runs"), "--json", str(out)])
+    summary = json.loads(out.read_text())
     assert code == 0 and summary["state"] == "completed", summary["reason"]
+    # off a terminal, status lines: the identification's samples (it was silent), then the steps;
+    # the progress reports are not events of the run
+    err = capsys.readouterr().err
+    assert "rths run: identification sample 0/10240 (0 %)" in err
+    assert re.search(r"rths run: step \d+/4096 \(\d+ %\)", err)
+    assert err.index("identification sample") < err.index("rths run: step")
+    assert len([e for e in summary["events"] if e[2] == "identifying"]) == 1, summary["events"]
     _, local = run_in_process(load_test(path))
     for k, v in local.items():
         if isinstance(v, float):

@@ -75,6 +75,11 @@ def test_predicted_completes_in_real_time_over_the_same_link(tmp_path):
     assert loop["predicted_steps"] < 0.1 * loop["steps"]
     assert loop["smith_model_error"] < 0.1
     assert summary["criteria"]["J4"] < 10.0
+    # the link's figure under predicted: each trial's delay after its scheduled send (the 10 ms
+    # one-way mean plus jitter), a distribution, not the one daq-trial pair a round trip finds
+    lat = loop["latency_us"]
+    assert loop["latency_kind"] == "one way"
+    assert 5e3 < lat["p50"] < 40e3 and lat["p50"] < lat["p99"] <= lat["max"], lat
 
 
 def test_predicted_identifies_the_lab_for_a_controller_without_a_model(tmp_path):

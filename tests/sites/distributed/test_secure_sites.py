@@ -49,6 +49,9 @@ def test_a_run_between_authorised_sites_completes_over_tls(tmp_path):
     s = json.loads(out.read_text())
     assert code == 0 and s["state"] == "completed", s["reason"]
     assert s["loop"]["steps"] > 2000                           # every trial reached the lab, every daq came back
+    sec = s["security"]                                        # nobody else knocked: nothing refused or flagged
+    assert (sec["refused"], sec["duplicates"], sec["denied"], sec["audit"]) == (0, 0, None, False), sec
+    assert sorted(sec["sites"]) == ["experimental", "numerical"]
     resolved = (tmp_path / "runs").glob("*/test.toml").__next__().read_text()
     assert "tls/127.0.0.1" in resolved and "tcp/127.0.0.1" not in resolved
 
@@ -90,3 +93,7 @@ def test_the_experimental_site_refuses_peers_without_the_tests_credentials(tmp_p
     finally:
         proc.terminate()
         proc.wait(10)
+    # the site's log names each refusal (zenoh's own log, routed into the site's)
+    log = proc.stderr.read()
+    assert "security: refused a certificate of another CA" in log, log
+    assert "security: refused not TLS (a plain TCP client on the TLS port?)" in log, log
