@@ -33,6 +33,7 @@ _COMMANDS = [
     "emulator",    # rths emulator
     "certs",       # rths certs: a test's CA and site certificates
     "campaign",    # rths campaign: many benchmark runs, batched, on Dask
+    "schema",      # rths schema: the JSON Schema of test definitions, for editors
 ]
 
 

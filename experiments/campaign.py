@@ -119,6 +119,11 @@ class CampaignSection(_Section):
     batch_size: int = Field(84, ge=1, le=4096, description="runs per task, at most")
 
 
+def _names_or_entries(schema: dict) -> None:
+    """The JSON Schema of ``axes.controllers``: its ``before`` validator also takes names (and "all")."""
+    schema["items"] = {"anyOf": [{"type": "string", "description": 'a controller name, or "all"'}, schema["items"]]}
+
+
 class AxesSection(_Section):
     """``[axes]``: every combination of these is a run."""
 
@@ -129,7 +134,8 @@ class AxesSection(_Section):
     seeds: list[int] = Field(default_factory=lambda: [0], min_length=1)
     rates_hz: list[float] = Field(default_factory=lambda: [4096.0], min_length=1)
     integrators: list[str] = Field(default_factory=lambda: ["rk4"], min_length=1)
-    controllers: list[ControllerEntry] = Field(default_factory=lambda: [ControllerEntry(name="pi-lead")], min_length=1)
+    controllers: list[ControllerEntry] = Field(default_factory=lambda: [ControllerEntry(name="pi-lead")], min_length=1,
+                                               json_schema_extra=lambda schema: _names_or_entries(schema))
 
     @field_validator("scales")
     @classmethod
