@@ -1,18 +1,18 @@
 """rths.seams: the typed seams between the layers, in one low-level module every package may import.
 
 The hybrid loop drives two things it knows only through these protocols (OpenFresco's layering,
-Schellenberg, Mahin & Fenves 2009: element -> site -> setup -> control):
+Schellenberg, Mahin & Fenves 2009: element -> site -> setup -> control)::
 
-``NumericalSubstructure``  what computes where the interface must go: a structure's model, its
-                           integrator and its loading, seen from the interface
-``ExperimentalSite``       wherever the actuators are: ``set_trial(k, ...)`` then ``get_daq(k)``;
-                           in this process, behind the CAN wire, or across a zenoh link
-``ExperimentalSetup``      the setup behind a local site: D/A, physics (or a CAN wire), sensors, A/D
-``StepController``         the outer-loop controller as a site drives it
-``LabSite``                the experimental site a lab serves to a remote numerical site: a site
-                           with its controller and setup, the auxiliary command in force and
-                           ``bridge`` for ticks it lost (a ``LocalSite``)
-``SupervisedSite``         a lab site behind the site-level interlocks (a ``SafetySupervisor``)
+    ``NumericalSubstructure``  what computes where the interface must go: a structure's model, its
+                               integrator and its loading, seen from the interface
+    ``ExperimentalSite``       wherever the actuators are: ``set_trial(k, ...)`` then ``get_daq(k)``;
+                               in this process, behind the CAN wire, or across a zenoh link
+    ``ExperimentalSetup``      the setup behind a local site: D/A, physics (or a CAN wire), sensors, A/D
+    ``StepController``         the outer-loop controller as a site drives it
+    ``LabSite``                the experimental site a lab serves to a remote numerical site: a site
+                               with its controller and setup, the auxiliary command in force and
+                               ``bridge`` for ticks it lost (a ``LocalSite``)
+    ``SupervisedSite``         a lab site behind the site-level interlocks (a ``SafetySupervisor``)
 
 Timing (that of the benchmark's Simulink model, so J1 compares with the paper): the trial of step
 ``k`` and the measurement read at the end of step ``k - 1`` give the command of step ``k``; the

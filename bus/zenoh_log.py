@@ -174,7 +174,8 @@ def _refusal(message: str) -> str:
         why = "a TLS client without a certificate"
     elif "corrupt message" in low or "invalidcontenttype" in low:
         why = "not TLS (a plain TCP client on the TLS port?)"
-    elif "unknownissuer" in low or "decrypterror" in low or "bad certificate" in low or "unknown ca" in low:
+    elif any(w in low for w in ("unknownissuer", "unknownca", "unknown ca", "decrypterror", "badcertificate",
+                                "bad certificate")):
         why = "a certificate of another CA (not this test's)"
     elif "expired" in low or "notvalidyet" in low:
         why = "a certificate outside its validity"

@@ -20,7 +20,7 @@ import numpy as np
 
 from rths.errors import UserError
 
-#: name -> factory(dt, **options) -> Controller; filled by :func:`register`.
+#: name -> ``factory(dt, **options)`` -> Controller; filled by :func:`register`.
 CONTROLLERS: dict[str, type[Controller]] = {}
 
 

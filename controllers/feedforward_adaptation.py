@@ -3,14 +3,14 @@
 A model-based feedforward ``P`` inverts the identified model ``G_m``; on the real plant ``G`` it
 leaves the error ``(G P - 1) x_d``, which for a servo-hydraulic actuator is mostly a gain and a
 delay error that vary smoothly with frequency (a leakage or a specimen stiffness that differ from
-the identification).  The adaptation corrects the feedforward's *input*:
+the identification).  The adaptation corrects the feedforward's *input*::
 
     u_ff = P (x_d + theta . psi),   psi = [x_d, tau D x_d, tau^2 D^2 x_d]
 
 with ``D`` the backward difference and ``tau = 1/(2 pi f_a)`` a scale that gives the three
 regressors similar sizes at the frequency ``f_a``.  Because ``G_m P ~ 1`` in the band, the
 displacement responds as ``x ~ (1 + delta)(x_d + theta . psi)``, so the error is linear in
-``theta`` with the regressors themselves, and a normalised least-mean-squares step
+``theta`` with the regressors themselves, and a normalised least-mean-squares step::
 
     theta <- theta - mu psi e_ff / (eps^2 + |psi|^2)
 
@@ -69,7 +69,7 @@ class _LowPass2:
 
 
 class FeedforwardAdaptation:
-    """Normalised LMS correction ``theta . psi`` of a feedforward's input (module notes).
+    """Normalised LMS correction ``theta^T psi`` of a feedforward's input (module notes).
 
     Parameters
     ----------

@@ -550,7 +550,7 @@ class ModelBasedTableControl(Controller):
         return u
 
 
-#: shake-table controllers by name: factory(dt, model=None, **options)
+#: shake-table controllers by name: ``factory(dt, model=None, **options)``
 TABLE_CONTROLLERS = {
     "displacement-command": lambda dt, model=None, **kw: DisplacementCommand(dt),
     "model-based-ff": lambda dt, model=None, **kw: ModelBasedTableControl(dt, model, feedback=False, **kw),

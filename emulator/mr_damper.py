@@ -1,6 +1,6 @@
 """The magnetorheological (MR) damper: modified Bouc-Wen model with current-dependent parameters.
 
-The phenomenological model of Spencer, Dyke, Sain & Carlson (1997) writes the damper force as
+The phenomenological model of Spencer, Dyke, Sain & Carlson (1997) writes the damper force as::
 
     F  = c1 y' + k1 (x - x0)
     z' = -gamma |x' - y'| z |z|^(n-1) - beta (x' - y') |z|^n + A (x' - y')

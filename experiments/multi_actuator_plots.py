@@ -22,7 +22,7 @@ def _plt():
 
 
 def plot_transfer_matrix(model, estimate=None, true_ts=None, *, f_max: float = 80.0, path=None):
-    """|G_ij| of the identified model (line), the smoothed estimate (dots) and the true plant (dashed)."""
+    """``|G_ij|`` of the identified model (line), the smoothed estimate (dots) and the true plant (dashed)."""
     plt = _plt()
     n = model.n_inputs
     f = np.linspace(0.5, f_max, 600)

@@ -1,7 +1,7 @@
 """Frequency-response estimates from sampled input/output records, and equivalent delays.
 
 The estimator is the classical H1 estimate (Bendat & Piersol, *Random Data*, 4th ed., 2010,
-ch. 9): with Welch-averaged auto- and cross-spectra,
+ch. 9): with Welch-averaged auto- and cross-spectra::
 
     H1(f) = G_uy(f) / G_uu(f),        gamma^2(f) = |G_uy|^2 / (G_uu G_yy),
 

@@ -1,16 +1,16 @@
 """Hysteretic (Bouc-Wen) storeys for nonlinear numerical substructures.
 
 The Bouc-Wen model (Bouc 1967; Wen 1976) writes the restoring force of a storey with drift
-``u`` as a linear part plus a hysteretic part,
+``u`` as a linear part plus a hysteretic part::
 
     f = alpha k0 u + (1 - alpha) k0 dy z,
 
-where the dimensionless hysteretic variable ``z`` obeys, in time,
+where the dimensionless hysteretic variable ``z`` obeys, in time::
 
     dy z' = A u' - beta |u'| |z|^(n-1) z - gamma u' |z|^n.
 
 Because the right-hand side is homogeneous of degree one in ``u'``, the law is rate
-independent: along a drift increment of constant sign ``s = sign(du)`` it is the ODE in drift
+independent: along a drift increment of constant sign ``s = sign(du)`` it is the ODE in drift::
 
     dz/du = (A - |z|^n (gamma + beta s sign(z))) / dy,
 

@@ -106,8 +106,8 @@ class Integrator(ABC):
         if "name" not in cls.__dict__ or not cls.__doc__:
             return
         text = (f"``{cls.name}``: {'explicit' if cls.explicit else 'implicit'} in "
-                f"displacement; order {cls.order}; stability: {cls.stability}; numerical "
-                f"damping: {cls.numerical_damping}.")
+                f"displacement; order {cls.order}; stability: ``{cls.stability}``; numerical "
+                f"damping: ``{cls.numerical_damping}``.")
         body = textwrap.fill(text, width=96, initial_indent="    ", subsequent_indent="    ")
         notes = f"    Notes\n    -----\n{body}\n\n"
         marker = "    References\n    ----------"

@@ -12,7 +12,7 @@ from rths.structures.integrators.explicit import ChenRicles
 # Newmark / HHT family (implicit, operator splitting on r)
 # --------------------------------------------------------------------------------------------
 class HHTAlpha(Integrator):
-    """HHT-alpha (Hilber, Hughes & Taylor), implicit, with the measured force split.
+    """HHT-alpha (Hilber, Hughes & Taylor), implicit, with the measured force split::
 
         M a_{k+1} + (1+alpha)(C v_{k+1} + K x_{k+1} + r_{k+1})
                   - alpha (C v_k + K x_k + r_k) = (1+alpha) p_{k+1} - alpha p_k
@@ -128,12 +128,16 @@ class ConstantAverageAcceleration(Newmark):
 class AlphaOS(Integrator):
     """alpha-OS: HHT-alpha with operator splitting (predictor-corrector, explicit target).
 
-    Predictor (the displacement sent to the actuator, explicit):
+    Predictor (the displacement sent to the actuator, explicit)::
+
         x~_{k+1} = x_k + dt v_k + dt^2 (1/2 - beta) a_k,   v~_{k+1} = v_k + dt (1 - gamma) a_k
-    after which r~_{k+1} is measured at x~_{k+1}; corrector (one constant solve):
+
+    after which r~_{k+1} is measured at x~_{k+1}; corrector (one constant solve)::
+
         [M + (1+alpha)(gamma dt C + beta dt^2 K_I)] a_{k+1} = (1+alpha) p_{k+1} - alpha p_k
             - (1+alpha)(C v~_{k+1} + K x~_{k+1} + r~_{k+1}) + alpha (C v_k + R_k)
         x_{k+1} = x~_{k+1} + beta dt^2 a_{k+1},   v_{k+1} = v~_{k+1} + gamma dt a_{k+1}
+
     with ``K_I = K + K_exp`` and the corrected total restoring force
     ``R_k = K x_k + r~_k + K_exp (x_k - x~_k)``; ``beta, gamma`` as in HHT.  The returned
     target and the trial ``x`` are the predictor ``x~_{k+1}``; the trial velocity is

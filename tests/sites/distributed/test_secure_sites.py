@@ -6,7 +6,6 @@ import json
 import os
 import subprocess
 import sys
-import time
 
 import pytest
 
@@ -76,7 +75,11 @@ def test_the_experimental_site_refuses_peers_without_the_tests_credentials(tmp_p
                              "--listen", ep], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             cwd=tmp_path, env=dict(os.environ, PYTHONUNBUFFERED="1"))
     try:
-        time.sleep(3.0)   # the site is up and listening
+        # the test's own coordinator credentials connect (waiting for the site to listen: under
+        # load it takes seconds to start, and a probe before that would find no listener)
+        mine = security_config(tmp_path / "certs" / "coordinator", "secure")
+        session = open_session([], [ep], timeout=30.0, extra=mine)
+        session.close()
         assert proc.poll() is None, proc.stderr.read()
         # another test's CA, with a certificate of the right site name: refused at the handshake
         certs_main(tmp_path / "other", "secure-other")
@@ -86,8 +89,7 @@ def test_the_experimental_site_refuses_peers_without_the_tests_credentials(tmp_p
         # no credentials at all: plain TCP to the TLS port is refused
         with pytest.raises(LinkSilentError):
             open_session([], [f"tcp/127.0.0.1:{port}"], timeout=2.0)
-        # the test's own coordinator credentials connect
-        mine = security_config(tmp_path / "certs" / "coordinator", "secure")
+        # and still do, after the intruders
         session = open_session([], [ep], timeout=10.0, extra=mine)
         session.close()
     finally:

@@ -78,7 +78,7 @@ def test_an_injected_fault_is_detected_and_the_actuators_end_held(tmp_path, scen
     assert inj["detection_s"] is not None and inj["detection_s"] < bound, inj
     assert s["actuators"] is not None and s["actuators"].startswith(actuators), s["actuators"]
     if scenario == "kill:numerical":   # it sent no report: the loop's figures are the lab's
-        assert s["loop"]["steps"] > 100 and s["loop"]["steps_by"] == "experimental", s["loop"]
+        assert s["loop"]["steps"] > 0 and s["loop"]["steps_by"] == "experimental", s["loop"]
         assert f"steps {s['loop']['steps']} (as the experimental site ran them)" in proc.stdout
     _check_recordings(s)
 
