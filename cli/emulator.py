@@ -54,6 +54,9 @@ def run(args: argparse.Namespace) -> int:
     signal.signal(signal.SIGINT, _stop)
     from rths.emulator.host import DEFAULT_SPIN, host_config, serve_emulator
 
+    from rths.cli.common import check_bus
+
+    check_bus(args.bus)   # a SocketCAN channel this kernel lacks: one line, not a socket error
     config = host_config(args.config)
     spin = DEFAULT_SPIN if args.spin_us is None else args.spin_us * 1e-6
     if not spin >= 0:

@@ -386,6 +386,10 @@ def run(args) -> int:
         return done
     defn = _definition(args)
     _check_output(args.json, "--json")
+    if defn.experimental.setup == "can" and not args.attach:
+        from rths.cli.common import check_bus
+
+        check_bus(defn.experimental.bus, "experimental.bus")
     injections = [parse_injection(text) for text in args.inject or []]
     if args.check:
         _, reasons = check_numerical(defn)
@@ -399,6 +403,8 @@ def run(args) -> int:
         raise UserError("--connect is for --attach (coordinating sites started with `rths site`)")
     for injection in injections:
         _check_injection(injection, defn, args.attach)
+    if injections:
+        _check_injection_times(injections, defn)
     from rths.sites.distributed.secure import merge_security, session_extra
 
     extra = session_extra(defn, "coordinator")
@@ -519,6 +525,21 @@ def _check_injection(injection, defn, attach: bool) -> None:
         raise UserError(f"--inject {injection.scenario}: this run starts no emulator process")
     if injection.target == "drop" and not defn.experimental.emulator:
         raise UserError("--inject can:drop: the emulator host drops the frames; this run starts none")
+
+
+def _check_injection_times(injections, defn) -> None:
+    """A fault after the test's end would never happen, and the summary would say the run rode
+    through it: refused before anything starts."""
+    from rths.sites.distributed.numerical import check_numerical
+
+    model, _ = check_numerical(defn)
+    if model is None:
+        return   # the proposal names what is wrong with the numerical side
+    length = model.n_steps * defn.dt
+    for inj in injections:
+        if inj.at_s >= length:
+            raise UserError(f"--inject {inj.scenario}@{inj.at_s:g}: the test lasts {length:g} s; give a time "
+                            "within it (or a longer test: --duration)")
 
 
 def _probe_actuators(defn, procs: dict, outcome, injector) -> dict | None:

@@ -84,6 +84,10 @@ def run(args) -> int:
     run_dir = Path(args.run_dir) if args.run_dir else None
     if run_dir is not None and not run_dir.is_dir():
         raise UserError(f"--run-dir {run_dir}: no such directory")
+    if defn.experimental.setup == "can" and args.role in ("emulator", "experimental"):
+        from rths.cli.common import check_bus
+
+        check_bus(defn.experimental.bus, "experimental.bus")
     if args.role == "emulator":
         return _emulator(defn)
     listen, connect = _endpoints(args, defn, args.role)

@@ -63,8 +63,17 @@ def test_console_script_runs():
     (["simulate", "--integrator", "cdm", "--rate", "100"], "unstable"),
     (["benchmark", "vrths", "--bus", "socketcan:nosuchcan7"], "no SocketCAN interface"),
     (["benchmark", "vrths", "--json", "/nonexistent/dir/out.json"], "does not exist"),
+    (["emulator", "--bus", "socketcan:nosuchcan7"], "--bus socketcan:nosuchcan7: this host has no SocketCAN"),
+    (["site", "emulator", "--test", "{can_test}"], "experimental.bus socketcan:nosuchcan7: this host has no"),
+    (["run", "{can_test}", "--check"], "experimental.bus socketcan:nosuchcan7: this host has no"),
+    (["run", "--lockstep", "--duration", "2", "--inject", "kill:numerical@5"], "the test lasts 2 s"),
+    (["certs", "--check", "certs/numerical", "--valid-for", "-1"], "--valid-for -1"),
+    (["schema", "tests"], "kind 'tests' is unknown"),
 ])
-def test_user_mistakes_are_one_clear_line(argv, needle, capsys):
+def test_user_mistakes_are_one_clear_line(argv, needle, capsys, tmp_path):
+    can_test = tmp_path / "can.toml"
+    can_test.write_text('[experimental]\nsetup = "can"\nbus = "socketcan:nosuchcan7"\n')
+    argv = [a.replace("{can_test}", str(can_test)) for a in argv]
     assert main(argv) == 2
     err = capsys.readouterr().err
     assert needle in err
