@@ -37,7 +37,7 @@ PENDING: set[tuple[str, str]] = set()
 #: packages that only group others (their ``__init__`` is a map of them, with no import)
 GROUPS = {"rths", "rths.sites"}
 #: folders of the repository that are not the package
-NOT_PACKAGE = {"tests", "bench", "examples", ".ci", ".venv", "build", "rths.egg-info"}
+NOT_PACKAGE = {"tests", "bench", "examples", "docs", ".ci", ".venv", "build", "rths.egg-info"}
 
 
 def _modules() -> dict[str, Path]:
