@@ -16,7 +16,7 @@ kind                      exit  meaning
 
 from __future__ import annotations
 
-__all__ = ["RthsError", "UserError", "LinkSilentError", "ProtocolError", "EXIT_CODES", "exit_code"]
+__all__ = ["RthsError", "UserError", "LinkSilentError", "ProtocolError", "EXIT_CODES", "exit_code", "did_you_mean"]
 
 
 class RthsError(Exception):
@@ -45,3 +45,12 @@ def exit_code(exc: BaseException) -> int:
         if isinstance(exc, kind):
             return code
     return 1
+
+
+def did_you_mean(word: str, choices) -> str:
+    """``" (did you mean 'x'?)"`` when ``word`` is close to one of ``choices``, else ``""``: the
+    hint a misspelled command, flag, controller, option or scenario gets in its one line."""
+    import difflib
+
+    close = difflib.get_close_matches(str(word), [str(c) for c in choices], n=1, cutoff=0.6)
+    return f" (did you mean {close[0]!r}?)" if close else ""

@@ -17,7 +17,7 @@ import sys
 import traceback
 from importlib import import_module
 
-from rths.errors import RthsError, UserError, exit_code
+from rths.errors import RthsError, UserError, did_you_mean, exit_code
 
 __all__ = ["main", "build_parser", "UserError"]
 
@@ -56,9 +56,13 @@ class _Parser(argparse.ArgumentParser):
         m = _CHOICE.fullmatch(message)
         if m:
             flag, value, choices = m.groups()
-            message = f"{flag} {value!r} is unknown; choose one of: {choices.replace(chr(39), '')}"
+            names = choices.replace(chr(39), "")
+            message = f"{flag} {value!r} is unknown{did_you_mean(value, names.split(', '))}; choose one of: {names}"
         else:
             message = message.removeprefix("argument ")
+            flag, sep, rest = message.partition(": ")
+            if sep and rest.startswith(flag.split("/")[0] + " "):   # "--rate: --rate must be ..."
+                message = rest
         raise _ArgumentError(message, self.prog)
 
 
@@ -74,12 +78,30 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _with_suggestions(parser: argparse.ArgumentParser, argv: list[str] | None, message: str) -> str:
+    """``unrecognized arguments: --durtion 5`` with the flag the command has that is nearest."""
+    if not message.startswith("unrecognized arguments:"):
+        return message
+    argv = sys.argv[1:] if argv is None else argv
+    target, command = parser, []
+    for word in (a for a in argv if not a.startswith("-")):   # down to the (sub)command named
+        sub = next((a for a in target._actions if isinstance(a, argparse._SubParsersAction)), None)
+        if sub is None or word not in sub.choices:
+            break
+        target, command = sub.choices[word], command + [word]
+    if not command:
+        return message
+    flags = [o for a in target._actions for o in a.option_strings]
+    words = [f"{w}{did_you_mean(w, flags)}" if w.startswith("-") else w for w in message.split(":", 1)[1].split()]
+    return f"unrecognized arguments: {' '.join(words)}; see `rths {' '.join(command)} --help`"
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
     except _ArgumentError as exc:
-        print(f"{exc.prog}: error: {exc}", file=sys.stderr)
+        print(f"{exc.prog}: error: {_with_suggestions(parser, argv, str(exc))}", file=sys.stderr)
         return 2
     logging.basicConfig(level=logging.WARNING, format="rths %(name)s: %(levelname)s: %(message)s")
     try:

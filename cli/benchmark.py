@@ -157,6 +157,10 @@ def run(args) -> int:
 
     cases = parse_cases(args.cases)
     options = parse_options(args.option)
+    if options:   # typed as the controller declares them, before any run
+        from rths.controllers.options import check_options
+
+        options = check_options(args.controller, options)
     _validate(args, cases)
     numerical = None
     if args.structure:

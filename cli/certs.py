@@ -66,6 +66,9 @@ def run(args) -> int:
     for flag, value in (("--test", args.test), ("--out", args.out)):
         if value is None:
             raise UserError(f"{flag} is required to create certificates (or use --check SITE_DIR)")
+    from rths.cli.common import check_folder
+
+    check_folder(args.out, "--out")
     sites = [s.strip() for s in args.sites.split(",") if s.strip()]
     written = certs_main(args.out, args.test, sites, args.host, days=args.days, force=args.force)
     for path in written:

@@ -16,9 +16,9 @@ from pathlib import Path
 
 from rths.errors import UserError
 
-__all__ = ["RATE_RANGE", "rate", "seed", "positive", "nonnegative_int", "check_output", "parse_pair", "parse_band",
+__all__ = ["RATE_RANGE", "rate", "seed", "positive", "nonnegative", "port", "nonnegative_int", "check_output", "parse_pair", "parse_band",
            "parse_options", "add_record_arguments", "load_scaled_record", "show_progress", "Progress",
-           "check_bus", "FORMATTER", "written"]
+           "check_bus", "check_folder", "FORMATTER", "written"]
 
 #: loop rates rths accepts (Hz): a benchmark runs at 4096; below 64 Hz an actuator loop is not one
 RATE_RANGE = (64.0, 65536.0)
@@ -66,6 +66,30 @@ def positive(flag: str, unit: str = "", upper: float = math.inf):
     return parse
 
 
+def nonnegative(flag: str, unit: str = "", upper: float = math.inf):
+    """An argument type: a finite number >= 0 (at most ``upper``)."""
+    def parse(text: str) -> float:
+        value = _number(text, flag)
+        if not 0 <= value <= upper:
+            bound = f" and at most {upper:g}" if upper < math.inf else ""
+            raise argparse.ArgumentTypeError(f"{flag} must be >= 0{bound}{' ' + unit if unit else ''}, got {text}")
+        return value
+    return parse
+
+
+def port(flag: str):
+    """An argument type: a TCP port, 0 (any free one) to 65535."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{flag} must be a port number, got {text!r}") from None
+        if not 0 <= value <= 65535:
+            raise argparse.ArgumentTypeError(f"{flag} must be 0 (any free port) to 65535, got {text}")
+        return value
+    return parse
+
+
 def nonnegative_int(flag: str):
     def parse(text: str) -> int:
         try:
@@ -96,6 +120,24 @@ def check_output(path: str | None, flag: str, suffix: str | None = None) -> Path
         raise UserError(f"{flag} {path}: the directory {parent} does not exist")
     if not os.access(parent, os.W_OK) or (p.exists() and not os.access(p, os.W_OK)):
         raise UserError(f"{flag} {path}: not writable")
+    return p
+
+
+def check_folder(path: str | Path | None, flag: str, *, create: bool = True) -> Path | None:
+    """An output folder the user named: refused if it is a file or cannot be written, created if
+    missing (``create``; without, only checked that it could be), before any work."""
+    if path is None:
+        return None
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise UserError(f"{flag} {path}: is a file, not a folder; give a folder (it is created if missing)")
+    ancestor = p
+    while not ancestor.exists():
+        ancestor = ancestor.parent if ancestor.parent != ancestor else Path(".")
+    if not ancestor.is_dir() or not os.access(ancestor, os.W_OK):
+        raise UserError(f"{flag} {path}: {ancestor} is not a writable folder")
+    if create:
+        p.mkdir(parents=True, exist_ok=True)
     return p
 
 

@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
+
+from rths.errors import UserError
 import signal
 import threading
 
@@ -57,6 +60,9 @@ def run(args: argparse.Namespace) -> int:
     from rths.cli.common import check_bus
 
     check_bus(args.bus)   # a SocketCAN channel this kernel lacks: one line, not a socket error
+    if args.config is not None and not Path(args.config).is_file():
+        raise UserError(f"--config {args.config}: no such file; give an emulator configuration (e.g. "
+                        "examples/emulator_physical.toml), or drop --config for the benchmark's node")
     config = host_config(args.config)
     spin = DEFAULT_SPIN if args.spin_us is None else args.spin_us * 1e-6
     if not spin >= 0:

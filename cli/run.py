@@ -28,6 +28,7 @@ import time
 from datetime import UTC, datetime
 from pathlib import Path
 
+from rths.cli.common import check_folder, nonnegative, port, positive, rate
 from rths.errors import UserError
 
 __all__ = ["register", "run", "start_sites"]
@@ -46,28 +47,31 @@ def register(sub) -> None:
                       help="each step waits for its measurement (deterministic)")
     mode.add_argument("--realtime", action="store_const", const="realtime", dest="mode",
                       help="the experimental site holds a fixed-rate clock")
-    p.add_argument("--rate", type=float, metavar="HZ", help="loop rate (test.rate_hz)")
+    p.add_argument("--rate", type=rate, metavar="HZ", help="loop rate (test.rate_hz)")
     p.add_argument("--case", type=int, metavar="N", help="vRTHS benchmark case 1..4 (structure.case)")
     p.add_argument("--controller", metavar="NAME", help="controller (see `rths controllers`)")
     p.add_argument("--record", metavar="R", help="ground motion: 'elcentro' or a .AT2 / .csv file")
-    p.add_argument("--scale", type=float, metavar="S", help="ground-motion scale factor")
-    p.add_argument("--duration", type=float, metavar="S", help="keep the first S seconds of the record")
+    p.add_argument("--scale", type=positive("--scale", upper=10), metavar="S", help="ground-motion scale factor")
+    p.add_argument("--duration", type=positive("--duration", "s"), metavar="S", help="keep the first S seconds of the record")
     p.add_argument("--policy", choices=["realtime", "continuous", "predicted"],
                    help="time-scale policy of a real-time test (link.policy; implies --realtime): realtime, "
                         "continuous (simulation time advances as data arrives) or predicted (Smith predictor)")
     p.add_argument("--force", action="store_true",
                    help="run a real-time coupling the pre-test check refuses (to confirm the prediction)")
-    p.add_argument("--wan-delay-ms", type=float, metavar="MS",
+    p.add_argument("--wan-delay-ms", type=nonnegative("--wan-delay-ms", "ms", 10000), metavar="MS",
                    help="put an emulated WAN between the numerical and the experimental site: its round trip "
                         "(split equally between the directions)")
-    p.add_argument("--wan-jitter-ms", type=float, metavar="MS", help="standard deviation of the emulated round trip")
-    p.add_argument("--wan-loss", type=float, metavar="P", help="datagram loss probability (the sites then talk udp/)")
+    p.add_argument("--wan-jitter-ms", type=nonnegative("--wan-jitter-ms", "ms", 10000), metavar="MS",
+                   help="standard deviation of the emulated round trip")
+    p.add_argument("--wan-loss", type=nonnegative("--wan-loss", upper=0.9), metavar="P",
+                   help="datagram loss probability (the sites then talk udp/)")
     p.add_argument("--wan-profile", metavar="FILE",
                    help="a WAN profile (TOML/JSON, rths.bus.link_model.WanProfile) for each direction")
     p.add_argument("--live", action="store_true",
                    help="serve the run to the Foxglove app on ws://127.0.0.1 (a port of its own; the layout "
                         "file is printed)")
-    p.add_argument("--live-port", type=int, default=0, metavar="N", help="the live view's port (0: any free one)")
+    p.add_argument("--live-port", type=port("--live-port"), default=0, metavar="N",
+                   help="the live view's port (0: any free one)")
     p.add_argument("--json", metavar="FILE", help="also write the summary here")
     p.add_argument("--check", action="store_true", help="validate the test definition, print it resolved, and exit")
     p.add_argument("--runs-dir", default="runs", metavar="DIR", help="where run directories are made")
@@ -157,7 +161,9 @@ def start_sites(defn, run_dir: Path, *, relay: bool = False):
     # the numerical site reaches the experimental site through the emulated WAN, when there is one;
     # the coordinator talks to both directly
     via = [f"{proto}/127.0.0.1:{relay_port}"] if wan else ex_ep
-    defn = apply_overrides(defn.with_absolute_paths(), **{"experimental.bus": _private_bus(defn.experimental.bus)})
+    if defn.experimental.setup == "can":   # an emulated setup uses no bus
+        defn = apply_overrides(defn, **{"experimental.bus": _private_bus(defn.experimental.bus)})
+    defn = defn.with_absolute_paths()
     data = defn.model_dump(by_alias=True)
     if secure:
         nu_ep = [f"tls/127.0.0.1:{nu_ep[0].rpartition(':')[2]}"]
@@ -386,6 +392,7 @@ def run(args) -> int:
         return done
     defn = _definition(args)
     _check_output(args.json, "--json")
+    check_folder(args.runs_dir, "--runs-dir", create=not args.check)
     if defn.experimental.setup == "can" and not args.attach:
         from rths.cli.common import check_bus
 

@@ -18,6 +18,7 @@ import signal
 import sys
 from pathlib import Path
 
+from rths.cli.common import positive
 from rths.errors import UserError
 
 __all__ = ["register", "run"]
@@ -40,7 +41,7 @@ def register(sub) -> None:
     p.add_argument("--run-dir", metavar="DIR", help="where the site writes its recording and model (default: none)")
     p.add_argument("--spawn-emulator", action="store_true",
                    help="experimental: start the emulator behind the bus too (rths run starts it separately)")
-    p.add_argument("--start-timeout", type=float, default=60.0, metavar="S",
+    p.add_argument("--start-timeout", type=positive("--start-timeout", "s"), default=60.0, metavar="S",
                    help="seconds to wait for the peers at start")
     p.set_defaults(func=run)
 
@@ -81,9 +82,9 @@ def run(args) -> int:
     # default 5 ms switch interval a waking loop can wait a whole interval for a busy writer, which
     # is five periods at 1024 Hz.  At 100 us the writer gives the GIL back within a tenth of one.
     sys.setswitchinterval(1e-4)
-    run_dir = Path(args.run_dir) if args.run_dir else None
-    if run_dir is not None and not run_dir.is_dir():
-        raise UserError(f"--run-dir {run_dir}: no such directory")
+    from rths.cli.common import check_folder
+
+    run_dir = check_folder(args.run_dir, "--run-dir")   # created when missing
     if defn.experimental.setup == "can" and args.role in ("emulator", "experimental"):
         from rths.cli.common import check_bus
 

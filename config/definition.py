@@ -43,7 +43,7 @@ from typing import Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from rths.config.loader import read_toml_file, validation_message
-from rths.errors import UserError
+from rths.errors import UserError, did_you_mean
 
 __all__ = ["TestDefinition", "load_test", "parse_test", "default_test", "dump_toml", "digest",
            "apply_overrides"]
@@ -86,7 +86,7 @@ class StructureSection(_Section):
     the three-storey building of the MR damper test, :mod:`rths.experiments.mr_damper`)."""
 
     kind: Literal["vrths", "opensees", "mr-damper-building"] = "vrths"
-    case: int = Field(1, ge=1, le=4)
+    case: int = Field(1, ge=1, le=4, strict=True)
     damping: float | None = Field(None, gt=0, lt=1, description="mr-damper-building: modal damping ratio (0.02)")
     integrator: str | dict | None = Field(None, description='default "rk4" (vrths); the script\'s own (opensees)')
     # an OpenSees model (rths.structures.opensees): the script and the interface DOFs
@@ -129,7 +129,7 @@ def known_controller(name: str, also: str = "") -> str:
 
     names = available()
     if name not in names:
-        raise ValueError(f"unknown controller {name!r}; choose one of: {', '.join(names)}{also}")
+        raise ValueError(f"unknown controller {name!r}{did_you_mean(name, names)}; choose one of: {', '.join(names)}{also}")
     return name
 
 
@@ -391,6 +391,17 @@ class TestDefinition(_Section):
                                  "(the lab's predictor-corrector fills the steps); set test.mode = \"realtime\"")
         return self
 
+    @model_validator(mode="after")
+    def _consistent(self) -> "TestDefinition":
+        """Fields that would be ignored without a word are refused instead."""
+        if self.test.mode == "lockstep" and self.link.policy != "realtime":
+            raise ValueError(f'link.policy = "{self.link.policy}" is a time scale of a real-time test; set test.mode = '
+                             '"realtime" or drop link.policy (a lockstep test waits for every measurement)')
+        if self.experimental.setup == "emulated" and self.experimental.bus != "udp:":
+            raise ValueError(f'experimental.bus = "{self.experimental.bus}": the emulated setup runs the plant inside the '
+                             'experimental site, on no bus; set experimental.setup = "can" or drop bus')
+        return self
+
     @property
     def dt(self) -> float:
         """The numerical step (s)."""
@@ -456,7 +467,11 @@ def parse_test(data: dict, source: str = "test definition", base_dir: str | Path
 def load_test(path: str | Path) -> TestDefinition:
     """Read a test definition (TOML); one line names the file and the problem."""
     p = Path(path)
-    return parse_test(read_toml_file(p, "test definition"), str(p), base_dir=p.resolve().parent)
+    data = read_toml_file(p, "test definition")
+    if not data:   # an empty file would run the default test without a word
+        raise UserError(f"{p}: an empty test definition; give at least its [test] section (see examples/vrths_case1.toml),"
+                        " or run the default test without a file")
+    return parse_test(data, str(p), base_dir=p.resolve().parent)
 
 
 def default_test() -> TestDefinition:

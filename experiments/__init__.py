@@ -36,10 +36,13 @@ EXPERIMENTS = ("mr-damper", "shake-table", "multi-actuator")
 def experiment_kind(data: dict) -> str | None:
     """Which experiment a parsed test definition describes, or None (an RTHS of ``rths run``'s
     distributed sites, which an experiment asks for with ``[test] sites = "distributed"``)."""
-    if (data.get("test") or {}).get("sites") == "distributed":
+    def table(value) -> dict:   # a section that is not a table: load_test names it
+        return value if isinstance(value, dict) else {}
+
+    if table(data.get("test")).get("sites") == "distributed":
         return None
-    structure = data.get("structure") or {}
-    specimen = (data.get("experimental") or {}).get("specimen") or {}
+    structure = table(data.get("structure"))
+    specimen = table(data.get("experimental")).get("specimen") or {}
     if structure.get("kind") == "mr-damper-building":
         return "mr-damper"
     if isinstance(specimen, dict) and specimen.get("kind") == "shake_table":

@@ -537,7 +537,11 @@ def execute(c: Campaign, *, workers: int | None = None, scheduler: str | None = 
             client = Client(cluster)
             where = {"workers": workers, "scheduler": "LocalCluster on 127.0.0.1"}
         else:
-            client = Client(scheduler)
+            try:
+                client = Client(scheduler, timeout="10s")
+            except OSError as exc:   # nothing answers there: the user's address, not a bug
+                raise UserError(f"--scheduler {scheduler}: no Dask scheduler answered ({exc}); start one with "
+                                "`dask scheduler`, or drop --scheduler to run on this machine") from None
             where = {"scheduler": scheduler, "workers": len(client.scheduler_info().get("workers", {}))}
         try:
             log(f"dask dashboard: {client.dashboard_link}")

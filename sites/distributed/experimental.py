@@ -121,6 +121,12 @@ def check_experimental(defn: TestDefinition, lab: LabLimits | None = None) -> li
     model = defn.path(defn.controller.model)
     if model is not None and not model.is_file():
         reasons.append(f"controller.model: no file {model}")
+    from rths.controllers.options import check_options
+
+    try:   # named and typed as the controller declares them (a TOML "False" is not false)
+        check_options(defn.controller.name, dict(defn.controller.options), "controller.options")
+    except UserError as exc:
+        reasons.append(str(exc))
     return reasons
 
 

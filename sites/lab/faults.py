@@ -53,7 +53,7 @@ from collections import deque
 from dataclasses import dataclass, field
 
 from rths.emulator.host import DROP_S
-from rths.errors import UserError
+from rths.errors import UserError, did_you_mean
 
 __all__ = ["Injection", "parse_injection", "SCENARIOS", "Injector", "DelayedCommand", "inject_at_site",
            "CanFaultInjector", "device_states"]
@@ -100,7 +100,8 @@ def parse_injection(text: str) -> Injection:
     scenario, at, when = text.partition("@")
     scenario = scenario.strip()
     if scenario not in SCENARIOS:
-        raise UserError(f"--inject {text}: unknown scenario {scenario!r}; choose one of: {', '.join(SCENARIOS)}")
+        raise UserError(f"--inject {text}: unknown scenario {scenario!r}{did_you_mean(scenario, SCENARIOS)}; "
+                        f"choose one of: {', '.join(SCENARIOS)}")
     if not at:
         raise UserError(f"--inject {text}: give the time too, SCENARIO@SECONDS (e.g. {scenario}@2)")
     seconds, slash, duration = when.partition("/")

@@ -215,8 +215,13 @@ def replay_main(args) -> int:
     from rths.errors import UserError
 
     path = Path(args.recording)
+    if path.is_dir():   # a run directory: it holds one recording per site
+        files = sorted(p.name for p in path.glob("*.mcap"))
+        hint = f"give one of its recordings: {', '.join(str(path / f) for f in files)}" if files else \
+            "it holds no .mcap recording"
+        raise UserError(f"recording {path}: is a folder; {hint}")
     if not path.is_file():
-        raise UserError(f"recording {path} does not exist")
+        raise UserError(f"recording {path}: no such file")
     if not (args.speed > 0):
         raise UserError(f"--speed must be positive, got {args.speed}")
     streams = [s for s in args.streams.split(",") if s] if args.streams else None
