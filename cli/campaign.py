@@ -53,6 +53,19 @@ def _load(args):
     return parse_campaign(data, str(p), base_dir=p.resolve().parent)
 
 
+def _reach(address: str, timeout: float = 3.0) -> None:
+    """A scheduler that answers at ``tcp://HOST:PORT``, before any plant is identified."""
+    import socket
+
+    host, _, port = address.removeprefix("tcp://").rpartition(":")
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout):
+            pass
+    except (OSError, ValueError) as exc:
+        raise UserError(f"--scheduler {address}: no Dask scheduler answered ({exc}); start one with `dask scheduler`, "
+                        "or drop --scheduler to run on this machine") from None
+
+
 def run(args) -> int:
     from rths.experiments.campaign import execute, markdown_table
 
@@ -61,6 +74,8 @@ def run(args) -> int:
     table_path = check_output(args.table, "--table", ".md")
     if args.scheduler is not None and not _ADDRESS.match(args.scheduler):
         raise UserError(f"--scheduler {args.scheduler!r}: give a scheduler address like tcp://HOST:8786")
+    if args.scheduler is not None and args.scheduler.startswith("tcp://"):
+        _reach(args.scheduler)
     if args.workers != 0 or args.scheduler:
         try:
             import distributed  # noqa: F401

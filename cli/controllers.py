@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import inspect
 
-from rths.errors import UserError
+from rths.errors import UserError, did_you_mean
 
 
 def register(sub) -> None:
@@ -21,7 +21,8 @@ def run(args) -> int:
     names = available()
     if args.name:
         if args.name not in names:
-            raise UserError(f"unknown controller {args.name!r}; choose one of: {', '.join(names)}")
+            raise UserError(f"unknown controller {args.name!r}{did_you_mean(args.name, names)}; choose one of: "
+                            f"{', '.join(names)}")
         return _describe(CONTROLLERS[args.name])
     width = max(map(len, names))
     for name, desc in names.items():

@@ -398,6 +398,15 @@ def run(args) -> int:
 
         check_bus(defn.experimental.bus, "experimental.bus")
     injections = [parse_injection(text) for text in args.inject or []]
+    if defn.link.wan_profile:   # read now: a missing or wrong profile is no reason to start three processes
+        from rths.bus.link_model import WanProfile
+
+        try:
+            WanProfile.load(defn.path(defn.link.wan_profile))   # names the flag and the problem
+        except UserError:
+            raise
+        except (OSError, ValueError) as exc:
+            raise UserError(f"--wan-profile {defn.link.wan_profile}: {exc}") from None
     if args.check:
         _, reasons = check_numerical(defn)
         reasons += check_experimental(defn)

@@ -44,8 +44,11 @@ def option_types(name: str) -> dict[str, tuple[str, Any]]:
     return out
 
 
-def _convert(value: Any, declared: str, where: str) -> Any:
+def _convert(value: Any, declared: str, where: str, text: bool) -> Any:
     kinds = [k.strip() for k in declared.split("|")]
+    if not text and isinstance(value, str) and any(k in ("bool", "int", "float") for k in kinds):
+        kind = "a boolean (true or false)" if "bool" in kinds else "a number"
+        raise UserError(f"{where}: {value!r} is text; write {kind} without quotes")
     if "None" in kinds and (value is None or (isinstance(value, str) and value.lower() in ("none", "null"))):
         return None
     base = next((k for k in kinds if k != "None"), "")
@@ -83,7 +86,7 @@ def _convert(value: Any, declared: str, where: str) -> Any:
     return value
 
 
-def check_options(name: str, options: dict, where: str = "--option") -> dict:
+def check_options(name: str, options: dict, where: str = "--option", *, text: bool = True) -> dict:
     """The options of controller ``name`` converted to their declared types.
 
     Parameters
@@ -94,6 +97,9 @@ def check_options(name: str, options: dict, where: str = "--option") -> dict:
         ``{option: value}``; values are text (from the command line) or TOML values.
     where : str
         How the user wrote them (``--option`` or ``controller.options``), for the error.
+    text : bool
+        Values typed as text (the command line): ``"false"`` is read as the boolean.  Without,
+        (a TOML table) a quoted boolean or number is refused: TOML has them unquoted.
 
     Raises
     ------
@@ -107,5 +113,5 @@ def check_options(name: str, options: dict, where: str = "--option") -> dict:
             listed = ", ".join(types) or "none"
             raise UserError(f"{where} {key}: controller {name!r} has no option {key!r}{did_you_mean(key, types)}; "
                             f"its options are: {listed}")
-        out[key] = _convert(value, types[key][0], f"{where} {key}={value}")
+        out[key] = _convert(value, types[key][0], f"{where} {key}={value}", text)
     return out

@@ -538,7 +538,7 @@ def execute(c: Campaign, *, workers: int | None = None, scheduler: str | None = 
             where = {"workers": workers, "scheduler": "LocalCluster on 127.0.0.1"}
         else:
             try:
-                client = Client(scheduler, timeout="10s")
+                client = Client(scheduler, timeout="5s")
             except OSError as exc:   # nothing answers there: the user's address, not a bug
                 raise UserError(f"--scheduler {scheduler}: no Dask scheduler answered ({exc}); start one with "
                                 "`dask scheduler`, or drop --scheduler to run on this machine") from None

@@ -124,7 +124,7 @@ def check_experimental(defn: TestDefinition, lab: LabLimits | None = None) -> li
     from rths.controllers.options import check_options
 
     try:   # named and typed as the controller declares them (a TOML "False" is not false)
-        check_options(defn.controller.name, dict(defn.controller.options), "controller.options")
+        check_options(defn.controller.name, dict(defn.controller.options), "controller.options", text=False)
     except UserError as exc:
         reasons.append(str(exc))
     return reasons
