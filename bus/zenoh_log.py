@@ -51,8 +51,8 @@ import select
 import sys
 import threading
 import time
+from collections.abc import Iterable
 from dataclasses import dataclass, field
-from typing import Iterable
 
 __all__ = ["DEFAULT_FILTER", "AUDIT_FILTER", "SecurityLedger", "ZenohLog", "LinkWatch", "ledger", "parse_line"]
 
@@ -239,7 +239,7 @@ class ZenohLog:
         of lines a second cost a few wake-ups of the interpreter, not one each.
     """
 
-    _installed: "ZenohLog | None" = None
+    _installed: ZenohLog | None = None
     _guard = threading.Lock()
 
     def __init__(self, filter: str, poll_s: float) -> None:
@@ -248,10 +248,14 @@ class ZenohLog:
         self.lines = 0
         self.ledger = _LEDGER
         self._classify = _Classifier(self.ledger)
-        self._first: set[tuple[str, str]] = set()
+        self._stdout = -1                      # the original stdout (a descriptor of its own)
+        self._fd = -1                          # the pipe's read end
+        self._tail = b""                       # a line not yet complete
+        self._read_lock = threading.Lock()
+        self._thread: threading.Thread | None = None
 
     @classmethod
-    def install(cls, filter: str = DEFAULT_FILTER, *, poll_s: float = 0.02) -> "ZenohLog":
+    def install(cls, filter: str = DEFAULT_FILTER, *, poll_s: float = 0.02) -> ZenohLog:
         import zenoh
 
         with cls._guard:
@@ -270,10 +274,10 @@ class ZenohLog:
             os.dup2(write_end, 1)
             os.close(write_end)
             sys.stdout = io.TextIOWrapper(io.FileIO(os.dup(self._stdout), "w"), encoding=sys.stdout.encoding,
-                                          errors=sys.stdout.errors, line_buffering=sys.stdout.line_buffering,
+                                          errors=sys.stdout.errors, line_buffering=bool(sys.stdout.line_buffering),
                                           write_through=getattr(sys.stdout, "write_through", False))
             os.set_blocking(read_end, False)
-            self._fd, self._tail, self._read_lock = read_end, b"", threading.Lock()
+            self._fd = read_end
             self._thread = threading.Thread(target=self._read, name="zenoh-log", daemon=True)
             self._thread.start()
             atexit.register(self.drain)   # the lines of a site's last moments

@@ -83,7 +83,8 @@ def _with_suggestions(parser: argparse.ArgumentParser, argv: list[str] | None, m
     if not message.startswith("unrecognized arguments:"):
         return message
     argv = sys.argv[1:] if argv is None else argv
-    target, command = parser, []
+    target: argparse.ArgumentParser = parser
+    command: list[str] = []
     for word in (a for a in argv if not a.startswith("-")):   # down to the (sub)command named
         sub = next((a for a in target._actions if isinstance(a, argparse._SubParsersAction)), None)
         if sub is None or word not in sub.choices:

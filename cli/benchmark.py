@@ -9,12 +9,12 @@ from pathlib import Path
 
 from rths.cli.common import (
     FORMATTER,
+    Progress,
     add_record_arguments,
     check_bus,
     check_output,
     load_scaled_record,
     nonnegative_int,
-    Progress,
     parse_options,
     rate,
     seed,

@@ -38,7 +38,7 @@ def _remaining(until) -> str:
     """``29 d 23 h`` / ``5 h 12 min`` / ``expired``: how long a certificate has left."""
     import datetime as dt
 
-    left = (until - dt.datetime.now(dt.timezone.utc)).total_seconds()
+    left = (until - dt.datetime.now(dt.UTC)).total_seconds()
     if left <= 0:
         return "expired"
     days, rest = divmod(int(left), 86400)

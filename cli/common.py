@@ -16,9 +16,9 @@ from pathlib import Path
 
 from rths.errors import UserError
 
-__all__ = ["RATE_RANGE", "rate", "seed", "positive", "nonnegative", "port", "nonnegative_int", "check_output", "parse_pair", "parse_band",
-           "parse_options", "add_record_arguments", "load_scaled_record", "show_progress", "Progress",
-           "check_bus", "check_folder", "FORMATTER", "written"]
+__all__ = ["RATE_RANGE", "rate", "seed", "positive", "nonnegative", "port", "nonnegative_int", "check_output",
+           "parse_pair", "parse_band", "parse_options", "add_record_arguments", "load_scaled_record", "show_progress",
+           "Progress", "check_bus", "check_folder", "FORMATTER", "written"]
 
 #: loop rates rths accepts (Hz): a benchmark runs at 4096; below 64 Hz an actuator loop is not one
 RATE_RANGE = (64.0, 65536.0)

@@ -3,11 +3,9 @@
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
-
-from rths.errors import UserError
 import signal
 import threading
+from pathlib import Path
 
 from rths.errors import UserError
 
@@ -55,9 +53,8 @@ def run(args: argparse.Namespace) -> int:
 
     signal.signal(signal.SIGTERM, _stop)
     signal.signal(signal.SIGINT, _stop)
-    from rths.emulator.host import DEFAULT_SPIN, host_config, serve_emulator
-
     from rths.cli.common import check_bus
+    from rths.emulator.host import DEFAULT_SPIN, host_config, serve_emulator
 
     check_bus(args.bus)   # a SocketCAN channel this kernel lacks: one line, not a socket error
     if args.config is not None and not Path(args.config).is_file():

@@ -15,13 +15,13 @@ import argparse
 
 from rths.cli.common import (
     FORMATTER,
+    Progress,
     check_bus,
     check_output,
     parse_band,
     parse_pair,
     positive,
     rate,
-    Progress,
     seed,
     written,
 )

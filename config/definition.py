@@ -392,7 +392,7 @@ class TestDefinition(_Section):
         return self
 
     @model_validator(mode="after")
-    def _consistent(self) -> "TestDefinition":
+    def _consistent(self) -> TestDefinition:
         """Fields that would be ignored without a word are refused instead."""
         if self.test.mode == "lockstep" and self.link.policy != "realtime":
             raise ValueError(f'link.policy = "{self.link.policy}" is a time scale of a real-time test; set test.mode = '

@@ -35,9 +35,8 @@ def option_types(name: str) -> dict[str, tuple[str, Any]]:
     for p in inspect.signature(CONTROLLERS[name].__init__).parameters.values():
         if p.name in _SUPPLIED or p.kind in (p.VAR_POSITIONAL, p.VAR_KEYWORD):
             continue
-        declared = p.annotation if p.annotation is not inspect.Parameter.empty else None
-        if not isinstance(declared, str):
-            declared = getattr(declared, "__name__", None)
+        annotation = p.annotation if p.annotation is not inspect.Parameter.empty else None
+        declared: str | None = annotation if isinstance(annotation, str) else getattr(annotation, "__name__", None)
         if declared is None and p.default is not inspect.Parameter.empty and p.default is not None:
             declared = type(p.default).__name__
         out[p.name] = (declared or "", p.default)
@@ -55,9 +54,9 @@ def _convert(value: Any, declared: str, where: str, text: bool) -> Any:
     if base == "bool":
         if isinstance(value, bool):
             return value
-        text = str(value).strip().lower()
-        if text in _TRUE or text in _FALSE:
-            return text in _TRUE
+        word = str(value).strip().lower()
+        if word in _TRUE or word in _FALSE:
+            return word in _TRUE
         raise UserError(f"{where}: {value!r} is not a boolean; give true or false")
     if base in ("int", "float"):
         if isinstance(value, str):

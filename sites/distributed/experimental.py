@@ -24,7 +24,7 @@ from rths.bus.messages import COMMAND, STATUS, Control, Decoder, encode_control
 from rths.bus.zenoh import Inbox, LivelinessWatch, key
 from rths.config.definition import TestDefinition, digest
 from rths.config.registry import structure_plugin
-from rths.errors import RthsError
+from rths.errors import RthsError, UserError
 from rths.sites.distributed.secure import security_report
 
 __all__ = ["LabLimits", "emulator_config", "build_setup", "prepare_controller", "check_experimental",

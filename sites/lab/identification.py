@@ -10,7 +10,7 @@ file the model-based controllers are designed from.
 
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
@@ -46,7 +46,7 @@ def run_excitation(setup, u, dt: float, *, progress: bool | Callable[[int, int],
     if aux is not None:
         numerical.aux = np.asarray(aux, dtype=float).reshape(-1)
     bar = None
-    callback = (lambda k, n: progress(min(k, u.size), u.size)) if callable(progress) else None  # noqa: ARG005
+    callback = (lambda k, n: progress(min(k, u.size), u.size)) if callable(progress) else None
     if progress is True:
         from tqdm import tqdm
 

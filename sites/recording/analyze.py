@@ -59,9 +59,8 @@ def _fmt(v) -> str:
 
 def analyze_main(args) -> int:
     """``rths analyze``: print the criteria, write ``--json`` and the figures; returns the exit status."""
-    from rths.errors import UserError
-
     from rths.cli.common import check_folder, check_output
+    from rths.errors import UserError
 
     src = Path(args.source)
     if not src.exists():

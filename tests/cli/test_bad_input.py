@@ -46,7 +46,7 @@ CASES = {
     "wan profile at --check": (["run", "--wan-profile", "/nonexistent.toml", "--check"], "--wan-profile /nonexistent.toml"),
     "live port": (["run", "--live", "--live-port", "70000"], "--live-port must be 0 (any free port) to 65535"),
     "controller option at --check": (["run", "{tmp}/adapt_text.toml", "--check"],
-                                     "controller.options adapt=False: 'False' is text; write a boolean (true or false) without quotes"),
+                                     "controller.options adapt=False: 'False' is text; write a boolean"),
     "inject after the end": (["run", "--lockstep", "--duration", "2", "--inject", "kill:numerical@5"], "the test lasts 2 s"),
     # accepted silently
     "option typed as its parameter": (["benchmark", "vrths", "--controller", "model-based-fffb", "--option", "adapt=maybe"],

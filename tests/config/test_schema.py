@@ -12,8 +12,8 @@ from jsonschema import Draft4Validator
 from rths.cli import main
 from rths.config.definition import parse_test
 from rths.config.schema import json_schema
-from rths.experiments import experiment_kind
 from rths.errors import UserError
+from rths.experiments import experiment_kind
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 
