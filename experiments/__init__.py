@@ -1,13 +1,15 @@
 """rths.experiments: the benchmark and the seed's experiments, each as a plug-in of the test definitions.
 
-``vrths``                the virtual RTHS benchmark (Silva et al. 2020) run in process, in lockstep
-``vrths_batch``          the benchmark for many runs in one batched loop
-``campaign``             campaigns: many benchmark runs from one file, in batches, on Dask
-``mr_damper``            MR damper with semi-active control: force tracking, RTHS, CSI (a package:
-                         model, lab, runs, studies, definition, plots)
-``multi_actuator``       MIMO against decentralised model-based control on a three-storey frame
-``shake_table``          shake-table acceleration tracking, baseline against model-based
-``*_plots``              each experiment's figures
+Its modules::
+
+    ``vrths``                the virtual RTHS benchmark (Silva et al. 2020) run in process, in lockstep
+    ``vrths_batch``          the benchmark for many runs in one batched loop
+    ``campaign``             campaigns: many benchmark runs from one file, in batches, on Dask
+    ``mr_damper``            MR damper with semi-active control: force tracking, RTHS, CSI (a package:
+                             model, lab, runs, studies, definition, plots)
+    ``multi_actuator``       MIMO against decentralised model-based control on a three-storey frame
+    ``shake_table``          shake-table acceleration tracking, baseline against model-based
+    ``*_plots``              each experiment's figures
 
 The seed's experiments as runnable test definitions: MR damper with semi-active control,
 multi-actuator control, shake-table acceleration tracking (one module each).

@@ -2,16 +2,18 @@
 
 Models and data are pure numerics (no I/O beyond reading record files).
 
-``models``, ``hysteresis``   linear and hysteretic MDOF models, damping
-``partition``, ``benchmark``  numerical/experimental split; the vRTHS benchmark's cases, its reference
-``ground_motion``            records (built-in El Centro, PEER AT2, CSV)
-``response``                 exact linear responses (the references)
-``integrators``              the time integrators (a package; re-exported lazily here)
-``substructure``             the built-in numerical substructures of the hybrid loop
-``batch``                    the linear substructure for a batch of runs
-``opensees``                 an OpenSees model as the numerical substructure; ``opensees_integrators``
-                             its integrators by name, ``opensees_spec`` the test definition's table
-``validation``               the matrix checks
+Its modules::
+
+    ``models``, ``hysteresis``   linear and hysteretic MDOF models, damping
+    ``partition``, ``benchmark``  numerical/experimental split; the vRTHS benchmark's cases, its reference
+    ``ground_motion``            records (built-in El Centro, PEER AT2, CSV)
+    ``response``                 exact linear responses (the references)
+    ``integrators``              the time integrators (a package; re-exported lazily here)
+    ``substructure``             the built-in numerical substructures of the hybrid loop
+    ``batch``                    the linear substructure for a batch of runs
+    ``opensees``                 an OpenSees model as the numerical substructure; ``opensees_integrators``
+                                 its integrators by name, ``opensees_spec`` the test definition's table
+    ``validation``               the matrix checks
 """
 
 from __future__ import annotations

@@ -7,13 +7,15 @@ damper (:class:`~rths.emulator.damper_transfer_system.MRDamperTransferSystem`, i
 :func:`~rths.emulator.damper_transfer_system.damper_setup`), whose current driver is the
 experimental site's second device.
 
-``model``       the building and the semi-active law that rides with its trials (the numerical side)
-``lab``         the experimental sites, the CAN setup, the actuator's identification and controller,
-                and the plug-in serving the test to the distributed sites (:data:`lab.SITES`)
-``runs``        the experiments: the building RTHS, the ideal-actuator reference, force tracking, CSI
-``studies``     the benchmark (``rths benchmark mr-damper``), the LQR weight sweep, the oil column
-``definition``  the test definition run in one process (``examples/mr_damper_building.toml``)
-``plots``       the figures
+Its modules::
+
+    ``model``       the building and the semi-active law that rides with its trials (the numerical side)
+    ``lab``         the experimental sites, the CAN setup, the actuator's identification and controller,
+                    and the plug-in serving the test to the distributed sites (:data:`lab.SITES`)
+    ``runs``        the experiments: the building RTHS, the ideal-actuator reference, force tracking, CSI
+    ``studies``     the benchmark (``rths benchmark mr-damper``), the LQR weight sweep, the oil column
+    ``definition``  the test definition run in one process (``examples/mr_damper_building.toml``)
+    ``plots``       the figures
 
 The command line is :mod:`rths.cli.mr_damper`.  The names below are re-exported for scripts.
 """
