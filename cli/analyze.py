@@ -19,7 +19,15 @@ def register(sub) -> None:
                     "response and loop timing.",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     add_analyze_arguments(a)
-    a.set_defaults(func=analyze_main)
+
+    def analyze(args) -> int:   # the outputs checked before the analysis: a typo must not lose its minutes
+        from rths.cli.common import check_folder, check_output
+
+        check_output(args.json, "--json")
+        check_folder(args.plots, "--plots")
+        return analyze_main(args)
+
+    a.set_defaults(func=analyze)
     r = sub.add_parser(
         "replay", help="republish a recording on zenoh at its recorded pace",
         description="Republish the recorded streams of an MCAP file on zenoh (and optionally to the Foxglove "

@@ -11,6 +11,7 @@ import argparse
 import json
 import math
 import os
+import re
 import sys
 from pathlib import Path
 
@@ -187,9 +188,10 @@ def add_record_arguments(p: argparse.ArgumentParser, *, duration: bool = True) -
     p.add_argument("--record", default="elcentro",
                    help="ground motion: 'elcentro' (built in: El Centro 1940, 3995 samples at 0.02 s, from "
                         "quakeio) or a file: a PEER .AT2 (read in g) or a two-column time,acceleration .csv "
-                        "(m/s^2 unless its header or --units says g), e.g. the benchmark's kobe.csv")
-    p.add_argument("--units", choices=["g", "m/s2"], default=None,
-                   help="units of a .csv record's acceleration column (default: its header, else m/s2)")
+                        "(its header names the units, or --units), e.g. the benchmark's kobe.csv")
+    p.add_argument("--units", choices=["g", "m/s2", "cm/s2"], default=None,
+                   help="units of a .csv record's acceleration column (default: what its header names; "
+                        "rths does not guess between g and m/s2)")
     p.add_argument("--scale", type=positive("--scale", upper=100.0), default=0.4, help="ground-motion scale factor")
     if duration:
         p.add_argument("--duration", type=positive("--duration", "s"), default=None, metavar="S",
@@ -209,8 +211,10 @@ def load_scaled_record(args, *, scale: bool = True):
         record = load_record(args.record, units=args.units) if args.units else load_record(args.record)
     except OSError as exc:
         raise UserError(f"--record {args.record}: {exc.strerror or exc}") from None
-    except ValueError as exc:   # a file that is not a record
-        raise UserError(f"--record {args.record}: {exc}") from None
+    except ValueError as exc:   # a file that is not a record, or whose units it does not name
+        text = re.sub(r"pass units=('[^']*'(, |,? or )?)+", "give --units g, m/s2 or cm/s2", str(exc))
+        text = re.sub(r"pass units=('[^']*')", lambda m: f"give --units {m.group(1).strip(chr(39))}", text)
+        raise UserError(f"--record {args.record}: {text}") from None
     if getattr(args, "duration", None) is not None:
         n = max(2, int(round(args.duration / record.dt)) + 1)
         record = replace(record, accel=record.accel[:n])

@@ -128,7 +128,7 @@ def _table(name: str, schema: dict, defs: dict, level: str) -> list[str]:
 
 
 def file_reference(kind: str, title: str, intro: str) -> str:
-    from rths.config.schema import json_schema
+    from rths.cli.schema import json_schema
 
     schema = json_schema(kind)
     defs = schema.get("$defs", {})

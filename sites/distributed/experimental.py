@@ -121,7 +121,15 @@ def check_experimental(defn: TestDefinition, lab: LabLimits | None = None) -> li
     model = defn.path(defn.controller.model)
     if model is not None and not model.is_file():
         reasons.append(f"controller.model: no file {model}")
+    from rths.controllers.base import CONTROLLERS
     from rths.controllers.options import check_options
+
+    cls = CONTROLLERS.get(defn.controller.name)
+    identifies = ((cls is not None and cls.needs_model) or defn.link.policy == "predicted") and model is None
+    seconds = defn.identification.duration_s
+    if identifies and seconds < 8:   # the fit averages one-second Welch segments (identify_from_record)
+        reasons.append(f"identification.duration_s = {seconds:g} s gives {int(seconds)} one-second Welch segments; "
+                       "give at least 8 s (the default 40 s averages 79)")
 
     try:   # named and typed as the controller declares them (a TOML "False" is not false)
         check_options(defn.controller.name, dict(defn.controller.options), "controller.options", text=False)

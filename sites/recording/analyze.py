@@ -59,16 +59,12 @@ def _fmt(v) -> str:
 
 def analyze_main(args) -> int:
     """``rths analyze``: print the criteria, write ``--json`` and the figures; returns the exit status."""
-    from rths.cli.common import check_folder, check_output
     from rths.errors import UserError
 
     src = Path(args.source)
     if not src.exists():
         raise UserError(f"{src}: no such run directory or recording")
-    check_output(args.json, "--json")   # before the analysis: a typo must not lose its minutes
     plots = None if args.no_plots else Path(args.plots) if args.plots else (src if src.is_dir() else src.parent)
-    if args.plots:
-        check_folder(args.plots, "--plots")
     try:
         res = analyze(src, plots_dir=plots, numerical=args.numerical, experimental=args.experimental)
     except ValueError as exc:

@@ -22,7 +22,9 @@ FILES = {
     "emulated_bus.toml": '[experimental]\nsetup = "emulated"\nbus = "socketcan:can0"\n',
     "case_true.toml": "[structure]\ncase = true\n",
     "adapt_text.toml": '[controller]\nname = "model-based-fffb"\noptions = {adapt = "False"}\n',
+    "short_identification.toml": '[test]\nmode = "lockstep"\n[identification]\nduration_s = 2\n',
     "a_file": "not a folder\n",
+    "no_header.csv": "".join(f"{0.01 * i:.2f},{0.1 * (i % 7):.1f}\n" for i in range(300)),
 }
 
 # (command line with {tmp} for the folder of FILES, what the one line must say)
@@ -47,6 +49,8 @@ CASES = {
     "live port": (["run", "--live", "--live-port", "70000"], "--live-port must be 0 (any free port) to 65535"),
     "controller option at --check": (["run", "{tmp}/adapt_text.toml", "--check"],
                                      "controller.options adapt=False: 'False' is text; write a boolean"),
+    "identification too short": (["run", "{tmp}/short_identification.toml", "--check"],
+                                 "identification.duration_s = 2 s gives 2 one-second Welch segments"),
     "inject after the end": (["run", "--lockstep", "--duration", "2", "--inject", "kill:numerical@5"], "the test lasts 2 s"),
     # accepted silently
     "option typed as its parameter": (["benchmark", "vrths", "--controller", "model-based-fffb", "--option", "adapt=maybe"],
@@ -65,6 +69,7 @@ CASES = {
                           "give a scheduler address like tcp://HOST:8786"),
     "scheduler nobody runs": (["campaign", "examples/campaign_fffb_study.toml", "--scheduler", "tcp://127.0.0.1:9"],
                               "no Dask scheduler answered"),
+    "record without units": (["simulate", "--record", "{tmp}/no_header.csv"], "give --units g, m/s2 or cm/s2"),
     # misspelled: the nearest name
     "command": (["rnu"], "did you mean 'run'?"),
     "flag": (["run", "--durtion", "5"], "did you mean '--duration'?"),

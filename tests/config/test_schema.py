@@ -10,8 +10,8 @@ import pytest
 from jsonschema import Draft4Validator
 
 from rths.cli import main
+from rths.cli.schema import json_schema
 from rths.config.definition import parse_test
-from rths.config.schema import json_schema
 from rths.errors import UserError
 from rths.experiments import experiment_kind
 
