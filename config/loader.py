@@ -16,8 +16,16 @@ from rths.errors import UserError
 
 __all__ = ["read_toml_file", "validation_message"]
 
-#: pydantic's names for the validators it ran, which a user never wrote
-_VALIDATOR_LOCS = ("function-after", "function-before", "union", "str")
+#: pydantic's tags of the validators and union branches it tried, which a user never wrote:
+#: ``function-after[...]``, ``dict[any,any]``, and bare type names (whole words: ``str`` must not
+#: drop ``structure``)
+_BRANCH_LOCS = {"str", "int", "float", "bool", "dict", "list", "tuple", "none"}
+
+
+def _written(part) -> bool:
+    """Whether a part of an error's location is a field the user wrote."""
+    text = str(part)
+    return "[" not in text and text not in _BRANCH_LOCS
 
 
 def read_toml_file(path: str | Path, what: str) -> dict:
@@ -38,7 +46,7 @@ def validation_message(exc: ValidationError, source: str, example: str) -> str:
     field points to the ``example`` file."""
     lines = []
     for err in exc.errors()[:3]:
-        where = ".".join(str(p) for p in err["loc"] if not str(p).startswith(_VALIDATOR_LOCS)) or "file"
+        where = ".".join(str(p) for p in err["loc"] if _written(p)) or "file"
         msg = err["msg"].removeprefix("Value error, ")
         if err["type"] == "extra_forbidden":
             msg = f"unknown field; remove it or check its spelling (see {example})"
