@@ -8,6 +8,7 @@ errors inside its network fence.
 """
 
 import sys
+import types
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
@@ -43,3 +44,12 @@ html_theme_options = {"navigation_with_keys": False, "show_toc_level": 2}
 html_static_path: list = []
 # numpydoc's References sections list their papers without citing each in the text
 suppress_warnings = ["ref.citation"]
+
+
+def _skip_type_aliases(app, what, name, obj, skip, options):  # noqa: ARG001 - Sphinx passes them all
+    """A type alias (``Trial = tuple[...]``) is no object autodoc can sign: the module text says it."""
+    return True if isinstance(obj, types.GenericAlias) else None
+
+
+def setup(app):
+    app.connect("autodoc-skip-member", _skip_type_aliases)
