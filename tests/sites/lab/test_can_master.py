@@ -170,6 +170,8 @@ def test_real_time_mode_follows_the_clock(kind, bus_url):
     runs = []
     # a loaded machine can stall a process for a while: only the figures are under test here
     with open_can_setup(bus_url(kind), config=config, heartbeat_timeout=5.0) as setup:
+        for node in setup.master.nodes.values():    # an SDO answer can wait behind a stalled process
+            node.sdo.RESPONSE_TIMEOUT = 5.0
         site = LocalSite(NoCompensation(period), setup)
         runs.append(run_hybrid(target, site, Periodic(period)))
         setup.poll_tpdos = False

@@ -111,7 +111,7 @@ def test_replay_main_refuses_a_missing_file(tmp_path):
     from rths.errors import UserError
 
     args = add_replay_arguments(argparse.ArgumentParser()).parse_args([str(tmp_path / "none.mcap")])
-    with pytest.raises(UserError, match="does not exist"):
+    with pytest.raises(UserError, match="no such file"):
         replay_main(args)
 
 
