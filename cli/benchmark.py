@@ -80,7 +80,26 @@ def register(sub: argparse._SubParsersAction) -> None:
                                     "against decentralised SISO controllers on the same test, and a run with "
                                     "degrading specimen stiffness.")
     multi_actuator.add_arguments(m)
-    m.set_defaults(func=multi_actuator.run_cli)
+    m.set_defaults(func=_multi_actuator)
+
+
+def _multi_actuator(args) -> int:
+    """``rths benchmark multi-actuator``, its bus and outputs checked before its minutes of runs
+    (the --can bus was opened only at the end)."""
+    import math
+
+    from rths.experiments import multi_actuator
+
+    for flag, value in (("--scale", args.scale), ("--duration", args.duration)):
+        if value is not None and not (math.isfinite(value) and value > 0):
+            raise UserError(f"{flag} {value:g}: give a finite positive number")
+    if args.seed is not None and not 0 <= args.seed < 2 ** 32:
+        raise UserError(f"--seed {args.seed}: give an integer from 0 to 2**32 - 1")
+    check_bus(args.can, "--can")
+    for flag, path in (("--json", args.json), ("--save-model", args.save_model),
+                       ("--plot", args.plot and args.plot + "_tracking.png")):
+        check_output(path, flag)
+    return multi_actuator.run_cli(args)
 
 
 def parse_cases(text: str) -> list[int]:

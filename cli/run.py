@@ -398,6 +398,8 @@ def run(args) -> int:
 
         check_bus(defn.experimental.bus, "experimental.bus")
     injections = [parse_injection(text) for text in args.inject or []]
+    if args.live and args.live_port:
+        _check_port_free(args.live_port)
     if defn.link.wan_profile:   # read now: a missing or wrong profile is no reason to start three processes
         from rths.bus.link_model import WanProfile
 
@@ -541,6 +543,19 @@ def _check_injection(injection, defn, attach: bool) -> None:
         raise UserError(f"--inject {injection.scenario}: this run starts no emulator process")
     if injection.target == "drop" and not defn.experimental.emulator:
         raise UserError("--inject can:drop: the emulator host drops the frames; this run starts none")
+
+
+def _check_port_free(port: int) -> None:
+    """The live view's port must be free on 127.0.0.1 before the sites start (it was found taken
+    only once the test ran)."""
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError as exc:
+            raise UserError(f"--live-port {port}: cannot listen on 127.0.0.1:{port} ({exc.strerror or exc}); "
+                            "choose another port, or 0 for any free one") from None
 
 
 def _check_injection_times(injections, defn) -> None:

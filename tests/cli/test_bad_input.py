@@ -47,6 +47,9 @@ CASES = {
                                         "/nonexistent does not exist"),
     "wan profile at --check": (["run", "--wan-profile", "/nonexistent.toml", "--check"], "--wan-profile /nonexistent.toml"),
     "live port": (["run", "--live", "--live-port", "70000"], "--live-port must be 0 (any free port) to 65535"),
+    "live port taken": (["run", "--live", "--live-port", "{taken}", "--check"], "--live-port {taken}: cannot listen"),
+    "multi-actuator bus": (["benchmark", "multi-actuator", "--can", "socketcan:nosuchcan7"], "--can socketcan:nosuchcan7"),
+    "multi-actuator output": (["benchmark", "multi-actuator", "--json", "/nonexistent/m.json"], "/nonexistent does not exist"),
     "controller option at --check": (["run", "{tmp}/adapt_text.toml", "--check"],
                                      "controller.options adapt=False: 'False' is text; write a boolean"),
     "identification too short": (["run", "{tmp}/short_identification.toml", "--check"],
@@ -93,7 +96,14 @@ def folder(tmp_path):
 
 @pytest.mark.parametrize("case", sorted(CASES))
 def test_a_bad_input_is_one_line_before_any_work(case, folder, capsys, monkeypatch):
+    import socket
+
     argv, needle = CASES[case]
+    taken = socket.socket()   # a port someone already listens on
+    taken.bind(("127.0.0.1", 0))
+    taken.listen(1)
+    port = str(taken.getsockname()[1])
+    argv, needle = [a.replace("{taken}", port) for a in argv], needle.replace("{taken}", port)
     monkeypatch.chdir(Path(__file__).resolve().parents[2])   # examples/ as a user has it
     before = sorted(p.name for p in folder.iterdir())
     code = main([a.replace("{tmp}", str(folder)) for a in argv])
@@ -102,3 +112,4 @@ def test_a_bad_input_is_one_line_before_any_work(case, folder, capsys, monkeypat
     assert needle.replace("{tmp}", str(folder)) in err, err
     assert "Traceback" not in err and len(err.strip().splitlines()) == 1, err
     assert sorted(p.name for p in folder.iterdir()) == before        # nothing written
+    taken.close()
