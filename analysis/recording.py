@@ -337,7 +337,10 @@ def _pick_sites(rec: Recording, numerical: str | None, experimental: str | None)
     if numerical is None:   # the site that records the structure's response, else the trial's
         cands = rec.with_stream("response") or rec.with_stream("trial")
         if not cands:
-            raise ValueError(f"{rec.source}: no site recorded a 'trial' stream (the numerical site records it)")
+            cut = [f"{name}.mcap ({n})" for name, site in rec.sites.items() for n in site.notes if "footer" in n]
+            why = ("; the recordings are cut short: " + "; ".join(cut)) if cut else \
+                " (the numerical site records it)"
+            raise ValueError(f"{rec.source}: no site recorded a 'trial' stream{why}")
         numerical = cands[0]
     if experimental is None:
         cands = [n for n in rec.with_stream("daq") if n != numerical] or rec.with_stream("daq")

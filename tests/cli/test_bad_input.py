@@ -68,6 +68,7 @@ CASES = {
     # vague
     "missing emulator config": (["emulator", "--config", "{tmp}/nope.toml"], "--config {tmp}/nope.toml: no such file"),
     "replay of a folder": (["replay", "{tmp}"], "is a folder"),
+    "truncated recording": (["analyze", "{tmp}/cut", "--no-plots"], "the recordings are cut short: numerical.mcap"),
     "scheduler address": (["campaign", "examples/campaign_fffb_study.toml", "--scheduler", "tcp:/x"],
                           "give a scheduler address like tcp://HOST:8786"),
     "scheduler nobody runs": (["campaign", "examples/campaign_fffb_study.toml", "--scheduler", "tcp://127.0.0.1:9"],
@@ -91,6 +92,8 @@ CASES = {
 def folder(tmp_path):
     for name, text in FILES.items():
         (tmp_path / name).write_text(text)
+    (tmp_path / "cut").mkdir()   # a site's recording cut off after its first record (a killed writer)
+    (tmp_path / "cut" / "numerical.mcap").write_bytes(b"\x89MCAP0\r\n\x01" + (20).to_bytes(8, "little") + b"abc")
     return tmp_path
 
 
