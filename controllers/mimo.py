@@ -260,7 +260,7 @@ class MimoModelBasedFFFB(Controller):
     ----------
     dt : float
     model : MimoModel or path
-        Identified transfer matrix (:func:`rths.identification.mimo.identify_mimo`).
+        Identified transfer matrix (:func:`rths.sites.lab.identification.identify_mimo`).
     order : int
         Highest derivative of the inverse (default 3).
     band_hz : (float, float), optional

@@ -43,10 +43,10 @@ from scipy import fft, signal
 from rths.controllers.base import Controller, DiscreteSISO
 from rths.controllers.model_based import design_lqg
 from rths.identification.frequency_response import FrequencyResponse, h1_estimate
-from rths.identification.siso import IdentifiedModel, band_limited_white_noise, continuous_response, fit_rational
+from rths.identification.siso import IdentifiedModel, continuous_response, fit_rational
 
 __all__ = [
-    "TableMotion", "desired_motion", "DisplacementCommand", "TableIdentification", "identify_table",
+    "TableMotion", "desired_motion", "DisplacementCommand", "TableIdentification", "identify_table_from_record",
     "TableFeedforward", "MultiMetricBlend", "ModelBasedTableControl",
     "TABLE_CONTROLLERS", "make_table_controller",
 ]
@@ -238,15 +238,18 @@ def _fit_dipoles(resid: FrequencyResponse, count: int, band_hz: tuple[float, flo
     return out
 
 
-def identify_table(setup, *, dt: float, payload_modes: int = 0, table_orders: tuple[int, int] = (0, 5),
-                   amplitude: float = 0.3e-3, band_hz: tuple[float, float] = (0.2, 100.0),
-                   duration_s: float = 80.0, fit_band_hz: tuple[float, float] = (0.5, 60.0),
-                   payload_band_hz: tuple[float, float] = (0.5, 20.0), seed: int = 0,
-                   nperseg: int | None = None, accelerometer=None) -> TableIdentification:
-    """Identify the command-to-table-displacement model ``G(s)`` from displacement and acceleration.
+def identify_table_from_record(u: np.ndarray, xm: np.ndarray, am: np.ndarray, *, dt: float, payload_modes: int = 0,
+                               table_orders: tuple[int, int] = (0, 5), amplitude: float = 0.3e-3,
+                               band_hz: tuple[float, float] = (0.2, 100.0), duration_s: float = 80.0,
+                               fit_band_hz: tuple[float, float] = (0.5, 60.0),
+                               payload_band_hz: tuple[float, float] = (0.5, 20.0), seed: int = 0,
+                               nperseg: int | None = None) -> TableIdentification:
+    """The command-to-table-motion model from a band-limited white-noise record.
 
-    The seed's identification (Phillips & Spencer 2011 §6.2, :mod:`rths.identification.siso`)
-    with the table accelerometer added: band-limited white noise drives the table, H1 estimates
+    The record comes from the lab (:func:`rths.sites.lab.identification.identify_table` runs the
+    excitation ``u`` through the setup): ``xm[k]`` and ``am[k]`` are the table's displacement and acceleration at the end of the
+    sample during which ``u[k]`` was held.  The H1 estimates (Bendat & Piersol, *Random Data*,
+    4th ed., 2010, ch. 9) of ``xm`` and ``am`` against ``u``
     give ``x/u`` and ``a/u``; ``a/u / (j w)^2`` is a second estimate of ``x/u``, far better than the
     displacement one at high frequencies (the displacement there is tiny against its noise) and far
     worse at low ones.  The two are averaged with inverse-variance weights ``gamma^2 / (1 -
@@ -265,18 +268,16 @@ def identify_table(setup, *, dt: float, payload_modes: int = 0, table_orders: tu
 
     Parameters
     ----------
-    setup
-        ``reset()``, ``xm, fm = step(u)``, and the measured acceleration after each step from
-        ``accelerometer(setup)`` (default: the attribute ``setup.am``).
+    u, xm, am : (N,) arrays
+        The command and the measured table displacement and acceleration.
     dt : float
     payload_modes : int
         Payload modes to fit as dipoles (the payload's floors; 0 for the bare table).
     table_orders : (int, int)
         Numerator and denominator orders of the table part (servo-valve 2, chamber 1, platform 2).
-    amplitude : float
-        RMS of the command (m).  Keep a yielding payload elastic.
-    band_hz, duration_s, seed
-        The excitation.
+    amplitude, band_hz, duration_s, seed
+        The excitation (recorded in the model's ``meta``; ``band_hz`` also bounds the noise
+        estimate).
     fit_band_hz : (float, float)
         Band of the table fit, declared the model's trusted band.
     payload_band_hz : (float, float)
@@ -284,22 +285,10 @@ def identify_table(setup, *, dt: float, payload_modes: int = 0, table_orders: tu
     nperseg : int, optional
         Welch segment (default 8 s of samples: 0.125 Hz resolution, enough for 2 %-damped
         payload modes).
-    accelerometer : callable, optional
-        ``accelerometer(setup) -> float``.
     """
     if not (isinstance(payload_modes, (int, np.integer)) and payload_modes >= 0):
         raise ValueError(f"payload_modes must be a non-negative integer, got {payload_modes!r}")
-    read_a = accelerometer or (lambda s: s.am)
-    u = band_limited_white_noise(amplitude, band_hz, duration_s, dt, seed)
-    setup.reset()
-    xm = np.empty(u.size)
-    am = np.empty(u.size)
-    for k, uk in enumerate(u):
-        xm[k], _ = setup.step(float(uk))
-        am[k] = read_a(setup)
-        if setup.void:
-            raise ValueError(f"the identification run became void at sample {k} "
-                             f"({setup.void_reason}); lower the amplitude")
+    u, xm, am = (np.asarray(v, dtype=float) for v in (u, xm, am))
     fs = 1.0 / dt
     nperseg = int(min(round(8 * fs), u.size // 8)) if nperseg is None else int(nperseg)
     hx = continuous_response(h1_estimate(u, xm, fs, nperseg=nperseg), dt)

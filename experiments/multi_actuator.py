@@ -18,7 +18,7 @@ back.  The default frame is that of ``examples/emulator_three_storey.toml`` (30 
 with 2 % modal damping of the reference (first mode 3.9 Hz).
 
 :func:`run_multi_actuator_benchmark` identifies the transfer matrix once (one actuator at a time,
-:func:`rths.identification.mimo.identify_mimo`), designs both controllers from that
+:func:`rths.sites.lab.identification.identify_mimo`), designs both controllers from that
 one model, and runs both with the same sensor-noise sequence through the hybrid loop
 (:func:`rths.sites.loop.hybrid.run_hybrid`, lockstep) on two tests: the tracking test of the three
 floor displacements of the reference building's response to the ground motion (Phillips &
@@ -305,7 +305,8 @@ def run_multi_actuator_benchmark(test: MultiActuatorTest | None = None, *, model
         {"decentralised", "mimo", ...}, "wall_s"}``: the top-level ``decentralised`` and
         ``mimo`` are the tracking test.
     """
-    from rths.identification.mimo import MimoModel, identify_mimo
+    from rths.identification.mimo import MimoModel
+    from rths.sites.lab.identification import identify_mimo
     from rths.structures.response import exact_response
 
     test = MultiActuatorTest() if test is None else test

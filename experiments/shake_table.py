@@ -38,7 +38,6 @@ from rths.controllers.shake_table import (
     TableIdentification,
     TableMotion,
     desired_motion,
-    identify_table,
     make_table_controller,
 )
 from rths.emulator.limits import Limits
@@ -52,7 +51,7 @@ from rths.emulator.shake_table import (
     shake_table_setup,
 )
 from rths.errors import UserError
-from rths.sites.lab.can_setup import CanSetup
+from rths.sites.lab.identification import accelerometer_of, identify_table
 from rths.structures.ground_motion import GroundMotion, load_record
 
 __all__ = ["SPECIMENS", "BASELINE", "MODEL_BASED", "GOAL_RATIO", "TableRun", "SpecimenResult",
@@ -93,24 +92,6 @@ class TableRun:
     @property
     def t(self) -> np.ndarray:
         return np.arange(self.xd.size) * self.dt
-
-
-def accelerometer_of(setup) -> Callable[[], float]:
-    """How to read the table acceleration measured at the last step of ``setup``.
-
-    An emulated :class:`~rths.emulator.shake_table.ShakeTableSetup` keeps it in ``am``; a CAN
-    setup's master keeps the TPDO3 value of the node (``master.a``), which a node configured with
-    ``shake_table = true`` sends.
-    """
-    if isinstance(setup, ShakeTableSetup):
-        return lambda: setup.am
-    if isinstance(setup, CanSetup):
-        master = setup.master
-        if not master.sends_acceleration:
-            raise ValueError("the CAN node sends no acceleration (TPDO3): set shake_table = true "
-                             "in its emulator configuration")
-        return lambda: master.a[0]
-    raise ValueError(f"{type(setup).__name__} measures no table acceleration")
 
 
 class AccelerometerFed:

@@ -11,7 +11,8 @@ real-time hybrid simulation*, NSEL report 028, 2011, ch. 5.5 and 7; Phillips & S
 
 1. excite one actuator at a time with band-limited white noise while the others hold a zero
    command, each test from rest to rest (:func:`sequential_excitation`,
-   :func:`run_mimo_excitation`): test ``j`` holds column ``j`` of ``G``;
+   :func:`rths.sites.lab.identification.identify_mimo` runs them through the setup): test ``j``
+   holds column ``j`` of ``G``;
 2. take the full-record DFTs: a record that starts and ends at rest has no leakage, so every
    frequency gives one sample ``Y_k / U_j,k`` of column ``j`` (:func:`etfe_columns`), with a
    noise inversely proportional to ``|U_j,k|``; remove the sampling factor of ``u_k -> xm_k``
@@ -58,7 +59,6 @@ __all__ = [
     "ModelElement",
     "MimoIdentificationResult",
     "uncorrelated_excitation",
-    "run_mimo_excitation",
     "sequential_excitation",
     "h1_matrix",
     "etfe_columns",
@@ -66,7 +66,8 @@ __all__ = [
     "vector_fit",
     "pole_residue_realisation",
     "balanced_truncation",
-    "identify_mimo",
+    "fit_band",
+    "identify_mimo_from_records",
 ]
 
 #: identifier and version written into every MIMO model file
@@ -110,36 +111,6 @@ def sequential_excitation(n_inputs: int, rms: float, band_hz: tuple[float, float
         u[: noise.shape[0], j] = noise[:, j]
         out.append(u)
     return out
-
-
-def run_mimo_excitation(setup, u: np.ndarray, progress: bool = False) -> tuple[np.ndarray, np.ndarray]:
-    """Drive a several-actuator setup with ``u`` (N, n); return the measured ``xm, fm`` (N, n).
-
-    ``xm[k], fm[k]`` are measured at the end of the sample during which ``u[k]`` is held
-    (``xm, fm = setup.step(ctrl)``).  Raises ``ValueError`` if the setup becomes void.
-    """
-    u = np.asarray(u, dtype=float)
-    if u.ndim != 2:
-        raise ValueError(f"u must be (samples, actuators), got shape {u.shape}")
-    n_act = setup.n_actuators
-    if u.shape[1] != n_act:
-        raise ValueError(f"u has {u.shape[1]} columns but the setup has {n_act} actuators")
-    setup.reset()
-    xm = np.empty_like(u)
-    fm = np.empty_like(u)
-    it = range(u.shape[0])
-    if progress:
-        from tqdm import tqdm
-
-        it = tqdm(it, desc="identification", unit="sample", unit_scale=True, mininterval=0.5)
-    step = setup.step
-    for k in it:
-        xm[k], fm[k] = step(u[k])
-        if setup.void:
-            raise ValueError(f"the identification run became void at sample {k} "
-                             f"({setup.void_reason or 'a limit was reached'}); "
-                             "lower the amplitude or the upper band edge")
-    return xm, fm
 
 
 # ---------------------------------------------------------------------------------------------
@@ -200,7 +171,7 @@ def h1_matrix(u: np.ndarray, y: np.ndarray, fs: float, *, bins: int = 41,
 
     The spectral matrices are full-record periodograms averaged over ``bins`` adjacent
     frequencies (Daniell smoothing; Bendat & Piersol 2010, §11.5.4), one estimate per block of
-    ``bins``.  A record that starts and ends at rest (as :func:`run_mimo_excitation` records
+    ``bins``.  A record that starts and ends at rest (as :func:`sequential_excitation` makes
     are) has no leakage: ``Y_k = H(f_k) U_k`` holds at every frequency, so the estimate is
     biased only by the variation of ``H`` across a block.
 
@@ -491,15 +462,24 @@ def _noise_rms(y: np.ndarray, band_hz, dt: float) -> list[float]:
     return [float(np.sqrt(np.median(row[above]) * fs / 2.0)) for row in np.atleast_2d(pyy)]
 
 
-def identify_mimo(setup, *, dt: float, amplitude: float = 0.4e-3, band_hz=(0.1, 100.0),
-                  duration_s: float = 20.0, n_poles: int = 16, fit_band_hz=None,
-                  seed: int = 0, rest_s: float = 1.0, hsv_rtol: float = 5e-3,
-                  iterations: int = 20, smoothing_bins: int = 11,
-                  progress: bool = False) -> MimoIdentificationResult:
-    """Identify the transfer matrix of the actuators behind ``setup`` (module notes).
+def fit_band(band_hz, fit_band_hz=None) -> tuple[float, float]:
+    """The band of the fit: ``fit_band_hz`` checked, or by default from 0.5 Hz (or the excitation's
+    lower edge) to 80 % of the excitation's upper edge."""
+    if fit_band_hz is None:
+        fit_band_hz = (max(0.5, float(band_hz[0])), 0.8 * float(band_hz[1]))
+    return _check_band(fit_band_hz, "fit_band_hz")
 
-    One test per actuator (:func:`sequential_excitation`): actuator ``j`` gets band-limited
-    white noise while the others hold a zero command, from rest to rest.  Every frequency of
+
+def identify_mimo_from_records(tests: list[np.ndarray], records: list[tuple[np.ndarray, np.ndarray]], *, dt: float,
+                               amplitude: float = 0.4e-3, band_hz=(0.1, 100.0), duration_s: float = 20.0,
+                               n_poles: int = 16, fit_band_hz=None, seed: int = 0, rest_s: float = 1.0,
+                               hsv_rtol: float = 5e-3, iterations: int = 20,
+                               smoothing_bins: int = 11) -> MimoIdentificationResult:
+    """Identify the transfer matrix of several actuators from their tests' records (module notes).
+
+    One test per actuator (:func:`sequential_excitation`): actuator ``j`` got band-limited
+    white noise while the others held a zero command, from rest to rest; the lab runs them
+    through its setup (:func:`rths.sites.lab.identification.identify_mimo`).  Every frequency of
     every test gives one sample ``Y/U_j`` of column ``j`` (:func:`etfe_columns`), with noise
     inversely proportional to ``|U_j|``; the vector fit weights each sample by
     ``|U_j| / sigma_i`` (``sigma_i`` the white sensor noise of output ``i``), which makes it a
@@ -509,27 +489,21 @@ def identify_mimo(setup, *, dt: float, amplitude: float = 0.4e-3, band_hz=(0.1, 
 
     Parameters
     ----------
-    setup
-        Experimental setup with several actuators: ``reset()``, ``xm, fm = step(ctrl)``
-        (1-D arrays), ``n_actuators``.
+    tests : list of (N, n) arrays
+        The commands of each test, actuator ``j``'s test ``j``-th.
+    records : list of (xm, fm)
+        The measured displacements and forces of each test, ``xm[k]`` at the end of the sample
+        during which ``u[k]`` was held.
     dt : float
         Sample period of the setup.
-    amplitude : float
-        RMS of the excited actuator's command (m; default 0.4 mm, as the SISO identification).
-    band_hz : (float, float)
-        Excitation band.
-    duration_s : float
-        Excitation per actuator (s), before ``rest_s`` of rest.
+    amplitude, band_hz, duration_s, seed, rest_s
+        The excitation the tests were made with (recorded in the model's ``meta``).
     n_poles : int
         Poles of the vector fit (default 16; the benchmark actuators on a three-storey frame
         have 15: the balanced truncation finds the order).
     fit_band_hz : (float, float), optional
         Band of the fit, declared trusted (default: from 0.5 Hz, or the excitation's lower
         edge, to 80 % of its upper edge: 0.5-80 Hz for the default excitation).
-    seed : int
-        Seed of the excitation.
-    rest_s : float
-        Zero command after each excitation (s), for the response to die out.
     hsv_rtol : float
         Balanced truncation keeps the states with Hankel singular values above ``hsv_rtol``
         times the largest.
@@ -537,18 +511,9 @@ def identify_mimo(setup, *, dt: float, amplitude: float = 0.4e-3, band_hz=(0.1, 
         Vector-fitting iterations.
     smoothing_bins : int
         Frequencies per block of the returned H1 estimate.
-    progress : bool
-        Show a tqdm bar while the setup runs.
     """
-    n_act = int(setup.n_actuators)
-    if n_act < 2:
-        raise ValueError("identify_mimo needs a setup with several actuators; for one use "
-                         "rths.identification.siso.identify")
-    if fit_band_hz is None:
-        fit_band_hz = (max(0.5, float(band_hz[0])), 0.8 * float(band_hz[1]))
-    lo, hi = _check_band(fit_band_hz, "fit_band_hz")
-    tests = sequential_excitation(n_act, amplitude, band_hz, duration_s, dt, seed, rest_s)
-    runs = [(u, run_mimo_excitation(setup, u, progress=progress)) for u in tests]
+    lo, hi = fit_band(band_hz, fit_band_hz)
+    runs = list(zip(tests, records))
     xm = np.vstack([y for _, (y, _) in runs])
     fm = np.vstack([fz for _, (_, fz) in runs])
     u_all = np.vstack(tests)

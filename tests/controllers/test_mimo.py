@@ -7,7 +7,7 @@ import pytest
 from rths.controllers.base import make_controller
 from rths.controllers.mimo import DecentralisedFFFB, MimoModelBasedFFFB, mimo_inverse_coefficients
 from rths.experiments.multi_actuator import MultiActuatorTest, closed_loop_radius
-from rths.identification.mimo import identify_mimo
+from rths.sites.lab.identification import identify_mimo
 
 # each file identifies the three-actuator lab once (about 10-40 s on a loaded 2-core machine)
 pytestmark = pytest.mark.slow

@@ -15,11 +15,11 @@ from rths.controllers.shake_table import (
     MultiMetricBlend,
     TableFeedforward,
     desired_motion,
-    identify_table,
     make_table_controller,
 )
 from rths.emulator.shake_table import make_shake_table, shake_table_setup
 from rths.identification.siso import IdentifiedModel
+from rths.sites.lab.identification import identify_table
 
 DT = 1 / 4096
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from rths.experiments.multi_actuator import MultiActuatorTest, from_definition, run_can_check, run_multi_actuator_benchmark
-from rths.identification.mimo import identify_mimo
+from rths.sites.lab.identification import identify_mimo
 
 # each file identifies the three-actuator lab once (about 10-40 s on a loaded 2-core machine)
 pytestmark = pytest.mark.slow

@@ -6,6 +6,7 @@ import pytest
 
 from rths.experiments.multi_actuator import MultiActuatorTest
 from rths.identification import mimo as mi
+from rths.sites.lab.identification import identify_mimo
 
 # each file identifies the three-actuator lab once (about 10-40 s on a loaded 2-core machine)
 pytestmark = pytest.mark.slow
@@ -28,7 +29,7 @@ def true_response(ts, f_hz):
 def identified():
     """One identification of the three actuators on the frame (10 s per actuator)."""
     setup = TEST.setup()
-    return mi.identify_mimo(setup, dt=TEST.dt, duration_s=10.0, seed=3), TEST.transfer_system()
+    return identify_mimo(setup, dt=TEST.dt, duration_s=10.0, seed=3), TEST.transfer_system()
 
 
 def test_model_matches_true_transfer_matrix(identified):
@@ -122,7 +123,7 @@ def test_h1_matrix_with_simultaneous_uncorrelated_inputs():
 
 def test_bad_input_is_named():
     with pytest.raises(ValueError, match="several actuators"):
-        mi.identify_mimo(MultiActuatorTest().setup().__class__.__new__(type("One", (), {"n_actuators": 1})),
+        identify_mimo(MultiActuatorTest().setup().__class__.__new__(type("One", (), {"n_actuators": 1})),
                          dt=TEST.dt)
     with pytest.raises(ValueError, match="n_poles"):
         mi.vector_fit(np.linspace(1, 2, 10), np.ones((10, 1, 1)), n_poles=1)
