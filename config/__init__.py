@@ -2,5 +2,6 @@
 
 ``loader``      one TOML loader and one validation-error formatter for every file a user writes
 ``definition``  test definitions: one TOML file says what a hybrid test is, for every site
+``campaign``    campaign files: the axes of many benchmark runs (``rths campaign`` runs them)
 ``registry``    the structure kinds a definition names, resolved to the plug-ins that serve them
 """

@@ -43,6 +43,7 @@ from typing import Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from rths.config.loader import read_toml_file, validation_message
+from rths.config.registry import BUILT_INTO_SITES, structure_kinds, structure_plugin
 from rths.errors import UserError, did_you_mean
 
 __all__ = ["TestDefinition", "load_test", "parse_test", "default_test", "dump_toml", "digest",
@@ -85,9 +86,9 @@ class StructureSection(_Section):
     """``[structure]``: the numerical substructure (a vRTHS benchmark case, an OpenSees model, or
     the three-storey building of the MR damper test, :mod:`rths.experiments.mr_damper`)."""
 
-    kind: Literal["vrths", "opensees", "mr-damper-building"] = "vrths"
+    kind: str = Field("vrths", description="vrths, opensees, or a plug-in's kind (rths.config.registry)")
     case: int = Field(1, ge=1, le=4, strict=True)
-    damping: float | None = Field(None, gt=0, lt=1, description="mr-damper-building: modal damping ratio (0.02)")
+    damping: float | None = Field(None, gt=0, lt=1, description="a plug-in building's modal damping ratio (0.02)")
     integrator: str | dict | None = Field(None, description='default "rk4" (vrths); the script\'s own (opensees)')
     # an OpenSees model (rths.structures.opensees): the script and the interface DOFs
     opensees: str | None = None
@@ -97,15 +98,36 @@ class StructureSection(_Section):
 
     model_config = ConfigDict(extra="forbid", populate_by_name=True)
 
+    @field_validator("kind")
+    @classmethod
+    def _known_kind(cls, v: str) -> str:
+        kinds = (*BUILT_INTO_SITES, *structure_kinds())
+        if v not in kinds:
+            raise ValueError(f"unknown structure kind {v!r}{did_you_mean(v, kinds)}; choose from: {', '.join(kinds)}")
+        return v
+
     @model_validator(mode="after")
     def _kind(self) -> StructureSection:
         if self.opensees is not None and self.kind == "vrths":
             self.kind = "opensees"
         if self.kind == "opensees" and not self.opensees:
             raise ValueError('kind = "opensees" needs opensees = "model.py" (the openseespy script)')
-        if self.damping is not None and self.kind != "mr-damper-building":
-            raise ValueError('damping is the modal damping of kind = "mr-damper-building"; remove it')
+        if self.damping is not None and "structure.damping" not in _extras(self.kind):
+            raise ValueError(f"damping is the modal damping of a plug-in building ({_kinds_taking('structure.damping')}), "
+                             f"not of kind = {self.kind!r}; remove it")
         return self
+
+
+def _extras(kind: str) -> frozenset[str]:
+    """The fields only the plug-in of ``kind`` takes (none for a kind built into the sites)."""
+    plugin = structure_plugin(kind)
+    return frozenset() if plugin is None else plugin.extras
+
+
+def _kinds_taking(name: str) -> str:
+    """``kind = "a"`` (or several) of the plug-ins that take the field ``name``."""
+    kinds = [k for k in structure_kinds() if name in _extras(k)]
+    return " or ".join(f"kind = {k!r}" for k in kinds) or "no structure kind"
 
 
 class RecordSection(_Section):
@@ -332,6 +354,11 @@ class SecuritySection(_Section):
     audit: bool = Field(False, description="count the messages the access control denies (costs a log line per message)")
 
 
+def _specimen_of(kind: str) -> str | None:
+    plugin = structure_plugin(kind)
+    return None if plugin is None else plugin.specimen
+
+
 class TestDefinition(_Section):
     """A whole hybrid test (the sections above); :func:`load_test` reads one from TOML."""
 
@@ -350,33 +377,26 @@ class TestDefinition(_Section):
     base_dir: str | None = Field(None, exclude=True)
 
     @model_validator(mode="after")
-    def _mr_damper(self) -> TestDefinition:
-        building = self.structure.kind == "mr-damper-building"
-        if building != (self.experimental.specimen is not None):
-            raise ValueError('structure.kind = "mr-damper-building" and experimental.specimen = {kind = "mr_damper"} '
-                             "go together (the building's first storey is the damper); give both or neither "
-                             "(see examples/mr_damper_sites.toml)")
-        if self.semiactive is not None and not building:
-            raise ValueError('semiactive: a semi-active law needs the MR damper test (structure.kind = "mr-damper-building")')
-        if self.identification.current_A is not None and not building:
-            raise ValueError("identification.current_A: the current of an MR damper specimen; remove it")
-        if building:   # the damper test's defaults, written out (dump_toml shows what runs)
-            if self.identification.current_A is None:
-                self.identification.current_A = 1.0
-            if self.semiactive is None:
-                self.semiactive = SemiActiveSection()
-            if self.experimental.driver is None:
-                self.experimental.driver = DriverSection()
-            if "energy_threshold" not in self.safety.model_fields_set:   # a damper's (rths.analysis.energy)
-                from rths.analysis.energy import DISSIPATIVE_THRESHOLD
-
-                self.safety.energy_threshold = DISSIPATIVE_THRESHOLD
+    def _plugin(self) -> TestDefinition:
+        """The structure kind's plug-in says which specimen and extra fields go with it, and checks
+        (and completes) the rest (:class:`rths.config.registry.SitesPlugin`)."""
+        kind = self.structure.kind
+        plugin = structure_plugin(kind)
+        wants = None if plugin is None else plugin.specimen
+        spec = self.experimental.specimen
+        if wants != (None if spec is None else spec.kind):
+            specimen = wants or (spec.kind if spec is not None else "")
+            owner = kind if wants else next((k for k in structure_kinds() if _specimen_of(k) == specimen), "?")
+            raise ValueError(f'structure.kind = "{owner}" and experimental.specimen = {{kind = "{specimen}"}} go '
+                             "together (the building's first storey is the specimen); give both or neither")
+        extras = _extras(kind)
+        for name, given in (("semiactive", self.semiactive is not None),
+                            ("identification.current_A", self.identification.current_A is not None)):
+            if given and name not in extras:
+                raise ValueError(f"{name}: belongs to {_kinds_taking(name)}, not structure.kind = {kind!r}; remove it")
+        if plugin is not None and plugin.check is not None:
+            plugin.check(self)
         return self
-
-    @property
-    def mr_damper(self) -> bool:
-        """The MR damper test: the building in the numerical site, the damper in the lab."""
-        return self.structure.kind == "mr-damper-building"
 
     @model_validator(mode="after")
     def _rates(self) -> TestDefinition:

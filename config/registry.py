@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from importlib import import_module
 from typing import Any
 
-__all__ = ["SitesPlugin", "BUILTIN", "register", "structure_plugin", "structure_kinds"]
+__all__ = ["SitesPlugin", "BUILTIN", "BUILT_INTO_SITES", "register", "structure_plugin", "structure_kinds"]
 
 
 @dataclass(frozen=True)
@@ -41,6 +41,15 @@ class SitesPlugin:
         actuator map, for the link check's critical delay.
     lab_limits : (float, float, float)
         The lab's stroke (m), velocity (m/s) and force (N).
+    specimen : str, optional
+        The ``[experimental] specimen`` kind the lab holds for this structure (a definition of
+        the kind must name it, and a specimen needs such a kind); None: the benchmark's.
+    check : callable, optional
+        ``check(defn)``, when the definition is validated: fills in the kind's defaults and
+        raises ``ValueError`` naming a field that does not fit the kind.
+    extras : frozenset of str
+        The definition's fields only this kind takes (``"structure.damping"``, ``"semiactive"``,
+        ``"identification.current_A"``); any other kind refuses them.
     """
 
     numerical: Callable[[Any], Any]
@@ -48,8 +57,13 @@ class SitesPlugin:
     host_config: Callable[[Any], dict]
     partition: Callable[[Any], tuple]
     lab_limits: tuple[float, float, float]
+    specimen: str | None = None
+    check: Callable[[Any], None] | None = None
+    extras: frozenset[str] = frozenset()
 
 
+#: the kinds the sites build themselves (no plug-in)
+BUILT_INTO_SITES = ("vrths", "opensees")
 #: the built-in plug-ins: structure kind -> "module:attribute" of its SitesPlugin
 BUILTIN: dict[str, str] = {
     "mr-damper-building": "rths.experiments.mr_damper.lab:SITES",   # the MR damper test

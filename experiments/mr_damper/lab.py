@@ -20,6 +20,8 @@ import math
 
 import numpy as np
 
+from rths.analysis.energy import DISSIPATIVE_THRESHOLD
+from rths.config.definition import DriverSection, SemiActiveSection
 from rths.config.registry import SitesPlugin
 from rths.emulator.damper_transfer_system import (
     DAMPER_LIMITS,
@@ -308,5 +310,21 @@ def partition(defn):
 
 
 #: the MR damper test (``[structure] kind = "mr-damper-building"``) for the distributed sites
+def check_definition(defn) -> None:
+    """The damper test's defaults, written out in the definition (``dump_toml`` shows what runs):
+    1 A for the identification, the clipped-optimal law, the large-scale current driver, and a
+    dissipative specimen's energy threshold (:data:`rths.analysis.energy.DISSIPATIVE_THRESHOLD`)."""
+    if defn.identification.current_A is None:
+        defn.identification.current_A = 1.0
+    if defn.semiactive is None:
+        defn.semiactive = SemiActiveSection()
+    if defn.experimental.driver is None:
+        defn.experimental.driver = DriverSection()
+    if "energy_threshold" not in defn.safety.model_fields_set:
+        defn.safety.energy_threshold = DISSIPATIVE_THRESHOLD
+
+
 SITES = SitesPlugin(numerical=numerical_model, lab_setup=lab_setup, host_config=lab_host_config, partition=partition,
-                    lab_limits=(LAB_STROKE_M, LAB_VELOCITY_MPS, LAB_FORCE_N))
+                    lab_limits=(LAB_STROKE_M, LAB_VELOCITY_MPS, LAB_FORCE_N), specimen="mr_damper",
+                    check=check_definition,
+                    extras=frozenset({"structure.damping", "semiactive", "identification.current_A"}))

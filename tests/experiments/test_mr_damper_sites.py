@@ -57,7 +57,8 @@ def test_the_example_is_a_distributed_test_and_the_one_process_examples_stay_so(
 
     assert experiment_kind(tomllib.loads(EXAMPLE.read_text())) is None
     defn = load_test(EXAMPLE)
-    assert defn.mr_damper and defn.semiactive.command_shaping and defn.experimental.driver.node_id == 2
+    assert defn.structure.kind == "mr-damper-building"
+    assert defn.semiactive.command_shaping and defn.experimental.driver.node_id == 2
     one = EXAMPLE.parent / "mr_damper_building.toml"
     assert experiment_kind(tomllib.loads(one.read_text())) == "mr-damper"
 
