@@ -14,7 +14,7 @@ __all__ = ["KINDS", "json_schema", "register", "run"]
 #: kind -> (module, model, what the file is)
 KINDS: dict[str, tuple[str, str, str]] = {
     "test": ("rths.config.definition", "TestDefinition", "an RTHS test definition (rths run, rths site)"),
-    "campaign": ("rths.experiments.campaign", "Campaign", "a campaign file (rths campaign)"),
+    "campaign": ("rths.config.campaign", "Campaign", "a campaign file (rths campaign)"),
     "emulator": ("rths.emulator.host", "HostConfig", "an emulator host configuration (rths emulator --config)"),
 }
 

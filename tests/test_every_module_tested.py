@@ -18,7 +18,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 TESTS = ROOT / "tests"
 #: folders of the repository that are not the package
-NOT_PACKAGE = {"tests", "bench", "examples", ".ci", ".venv", "build", "rths.egg-info"}
+NOT_PACKAGE = {"tests", "bench", "examples", "docs", ".ci", ".venv", "build", "rths.egg-info"}
 #: modules that need no test module of their own, with the reason
 EXEMPT = {
     "rths": "the package's map and its version string",
@@ -31,8 +31,8 @@ PENDING: set[str] = {
     "rths.analysis.recording_plots",
     "rths.bus.current_driver",
     "rths.cli.analyze",
-    "rths.cli.common",
     "rths.config.campaign",
+    "rths.config.schema",
     "rths.controllers.extrapolation",
     "rths.controllers.feedforward",
     "rths.controllers.mcsmd",
