@@ -88,10 +88,11 @@ def plot_tracking_response(a: dict, path, band_hz=(0.1, 30.0)) -> Path:
     return save_figure(fig, path)
 
 
-def plot_loop_timing(timings: dict, dt: float, path) -> Path:
+def plot_loop_timing(timings: dict, dt: float, path, verdict: tuple[str, str] | None = None) -> Path:
     """Tick lateness of every site's loop: time series and histogram, one period marked.
 
-    ``timings``: site -> its ``timing`` stream (``k``, ``lateness``, optional ``late``).
+    ``timings``: site -> its ``timing`` stream (``k``, ``lateness``, optional ``late``);
+    ``verdict``: ``(verdict, why)`` of :func:`rths.analysis.timing.timing_verdict`, in the title.
     """
     fig, ax = _figure(1, 2, size=(11.0, 4.0))
     for site, s in timings.items():
@@ -107,7 +108,9 @@ def plot_loop_timing(timings: dict, dt: float, path) -> Path:
     ax[0, 0].axhline(dt * 1e6, color="r", lw=0.6, ls="--", label="one period")
     ax[0, 0].set_xlabel("time (s)")
     ax[0, 0].set_ylabel("tick lateness (us)")
-    ax[0, 0].set_title("Loop timing")
+    ax[0, 0].set_title("Loop timing" + (f": real time {verdict[0].upper()}" if verdict else ""))
+    if verdict:
+        fig.suptitle(verdict[1], fontsize=8)
     ax[0, 0].legend(fontsize=8)
     ax[0, 1].axvline(dt * 1e6, color="r", lw=0.6, ls="--")
     ax[0, 1].set_xscale("log")
@@ -135,5 +138,7 @@ def plot_recording(rec, folder, **loop_kw) -> dict:
            "tracking_response": plot_tracking_response(a, folder / "tracking_response.png")}
     timings = {n: s.streams["timing"] for n, s in rec.sites.items() if "timing" in s.streams}
     if timings:
-        out["timing"] = plot_loop_timing(timings, a["dt"], folder / "timing.png")
+        reports = [s.metadata.get("rths.report", {}) for s in rec.sites.values()]
+        verdict = next(((r["timing"], r.get("timing_why", "")) for r in reports if r.get("timing")), None)
+        out["timing"] = plot_loop_timing(timings, a["dt"], folder / "timing.png", verdict)
     return out

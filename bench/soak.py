@@ -183,10 +183,11 @@ def main(argv=None) -> int:
     ap.add_argument("--policy", choices=("realtime", "predicted"), default="realtime",
                     help="predicted: the lab runs behind a jitter buffer and never waits on the relay "
                          "(the Smith predictor bridges it at the numerical site)")
-    ap.add_argument("--rate", type=float, default=1024.0, help="the numerical site's step rate (Hz)")
-    ap.add_argument("--actuator-rate", type=float, default=1024.0,
-                    help="the lab's loop rate (Hz), a multiple of --rate (multi-rate: the lab's "
-                         "predictor-corrector fills the steps and its fast loop never waits on the link)")
+    ap.add_argument("--rate", type=float, default=None,
+                    help="the numerical site's step rate (Hz; default the test's own: chosen for the structure)")
+    ap.add_argument("--actuator-rate", type=float, default=None,
+                    help="the lab's loop rate (Hz), a multiple of --rate (default 1024)")
+    ap.add_argument("--rt", choices=("auto", "fifo", "off"), default="auto", help="the sites' real-time scheduling")
     ap.add_argument("--out", default=str(HERE / "results" / "soak.json"))
     ap.add_argument("--keep", metavar="DIR", help="copy the run directory (recordings, logs) here")
     args = ap.parse_args(argv)
@@ -196,15 +197,13 @@ def main(argv=None) -> int:
         tmp = Path(tmp)
         seconds = long_record(args.minutes, tmp / "soak.csv")
         test = tmp / "soak.toml"
-        ratio = int(round(args.actuator_rate / args.rate))
-        multi = f"actuator_rate_hz = {args.actuator_rate:g}\n" if ratio > 1 else ""
-        # real time: the lab's pace is the rate ratio (the coordinator would slow it to the link's p99)
-        multi += f"[link]\npace = {ratio}\n" if ratio > 1 else ""
-        test.write_text(f'[test]\nname = "soak"\nmode = "realtime"\nrate_hz = {args.rate:g}\n'
+        rate = f"rate_hz = {args.rate:g}\n" if args.rate else ""
+        actuator = f"actuator_rate_hz = {args.actuator_rate:g}\n" if args.actuator_rate else ""
+        test.write_text(f'[test]\nname = "soak"\nmode = "realtime"\n{rate}'
                         f'[record]\nname = "{tmp / "soak.csv"}"\nscale = 0.4\n'
                         '[controller]\nname = "model-based-fffb"\n[identification]\nduration_s = 20\n'
                         f'[experimental]\nsetup = "{args.setup}"\n' + ('bus = "udp:"\n' if args.setup == "can" else "")
-                        + multi)
+                        + actuator)
         faults = schedule(args.minutes, args.spacing, args.seed, [f for f in args.faults.split(",") if f], args.spike_ms)
         runs = tmp / "runs"
         runs.mkdir()
@@ -212,7 +211,7 @@ def main(argv=None) -> int:
         watcher = threading.Thread(target=watch_memory, args=(runs, stop, samples), daemon=True)
         watcher.start()
         cmd = [sys.executable, "-m", "rths", "run", str(test), "--runs-dir", str(runs),
-               "--json", str(tmp / "summary.json"), "--quiet"]
+               "--json", str(tmp / "summary.json"), "--quiet", "--rt", args.rt]
         for f in faults:
             cmd += ["--inject", f]
         if args.policy != "realtime":
@@ -239,8 +238,9 @@ def main(argv=None) -> int:
                        for i in injections],
             "faults_injected_without_error": None if not injections else all(
                 i.get("error") is None and i.get("injected_at_s") is not None for i in injections),
-            "rate_hz": args.rate, "actuator_rate_hz": args.actuator_rate, "setup": args.setup,
-                "spike_ms": args.spike_ms, "policy": summary["loop"].get("policy"),
+            "rates": summary.get("rates"), "setup": args.setup, "spike_ms": args.spike_ms, "seed": args.seed,
+            "policy": summary["loop"].get("policy"), "timing": summary.get("timing"),
+            "tracking": summary.get("tracking"), "realtime": summary.get("realtime"),
             "slowdown": summary["loop"].get("slowdown"),
             "can": summary.get("can"), "late_data": summary["loop"].get("late_data"),
             "missed_cycles": summary["loop"].get("missed_cycles"), "criteria": summary["criteria"],

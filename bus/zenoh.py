@@ -13,9 +13,10 @@ frozen one's after the lease).
 
 Receiving: a process that spins (the experimental site's real-time loop) must not take zenoh
 callbacks — latency went to seconds and three quarters of the messages were lost when it did —
-so it polls a FIFO handler with ``try_recv()``; a process that blocks (the numerical site, a site
-in lockstep, the coordinator) takes a callback into a queue and waits on it with a timeout.
-:class:`Inbox` is both.
+so it polls a FIFO handler with ``try_recv()``; a loop that waits for its next message (the
+numerical site, a site in lockstep) blocks in the handler's ``recv()`` on its own thread, woken by
+zenoh's receiving thread directly; the coordinator takes a callback into a queue.  :class:`Inbox`
+is all three.
 
 References
 ----------
@@ -28,6 +29,7 @@ from __future__ import annotations
 import ipaddress
 import json
 import logging
+import os
 import queue
 import socket
 import threading
@@ -40,7 +42,7 @@ import zenoh
 from rths.errors import LinkSilentError, UserError
 
 __all__ = ["open_session", "session_config", "check_endpoint", "free_port", "key", "Inbox",
-           "LivelinessWatch", "SITES", "STREAMS"]
+           "LivelinessWatch", "SITES", "STREAMS", "runtime_spec", "size_runtime"]
 
 log = logging.getLogger(__name__)
 
@@ -48,6 +50,35 @@ log = logging.getLogger(__name__)
 SITES = ("numerical", "experimental", "coordinator")
 STREAMS = ("trial", "daq", "status", "event", "command", "alive")
 _PROTOCOLS = ("tcp", "tls", "udp", "quic")
+
+
+#: zenoh's runtime threads, by name prefix (``app``, ``acc``, ``net``, ``rx``, ``tx`` runtimes)
+RUNTIME_THREADS = ("app-", "acc-", "net-", "rx-", "tx-")
+
+
+def runtime_spec(setting: str, n_cpus: int | None = None) -> str | None:
+    """The ``ZENOH_RUNTIME`` value (zenoh's RON syntax) for ``[realtime] zenoh_runtime``.
+
+    ``"auto"``: one worker thread for the receiving and the transmitting runtime on a machine of
+    up to 4 cores (zenoh's default gives the receiver two: one more thread to wake and to compete
+    with the loops), zenoh's own sizing beyond; ``"default"``: zenoh's own (None); anything else
+    is passed as it is.
+    """
+    if setting == "default":
+        return None
+    if setting == "auto":
+        n = (os.cpu_count() or 1) if n_cpus is None else int(n_cpus)
+        return "(rx: (worker_threads: 1), tx: (worker_threads: 1))" if n <= 4 else None
+    return setting
+
+
+def size_runtime(setting: str) -> str | None:
+    """Set ``ZENOH_RUNTIME`` for this process from ``setting`` (:func:`runtime_spec`), unless the
+    user set it; before the first session opens (zenoh reads it when its runtimes start)."""
+    spec = runtime_spec(setting)
+    if spec is not None and "ZENOH_RUNTIME" not in os.environ:
+        os.environ["ZENOH_RUNTIME"] = spec
+    return os.environ.get("ZENOH_RUNTIME")
 
 
 def key(test_id: str, site: str, stream: str) -> str:
@@ -170,48 +201,99 @@ def open_session(listen: Iterable[str] = ("tcp/127.0.0.1:0",), connect: Iterable
 
 
 class Inbox:
-    """What arrives on a key expression: polled (a spinning loop) or waited on (a blocking one).
+    """What arrives on a key expression: polled, waited on from the loop thread, or through a queue.
+
+    Three ways to receive, by who waits and how:
+
+    - ``poll=True``: a FIFO handler read with :meth:`try_get` (no callback into this process): a
+      loop that never waits for the link (the lab's real-time loop) takes what is there;
+    - ``recv=True``: the same FIFO, and :meth:`get` blocks in the handler's ``recv()`` on the
+      caller's own thread (the interpreter lock released meanwhile).  A sample wakes the loop
+      thread directly from zenoh's receiving thread: one wake-up and no callback, where a queue
+      fed by a callback takes a second thread and a hand-off of the interpreter lock
+      (``bench/zenoh_lockstep.py``).  ``recv()`` has no timeout, so a waker thread publishes an
+      empty sample on ``<key>/wake`` to this session only (never on the wire) every
+      :attr:`WAKE_S`: a wait with a timeout returns within that much of it;
+    - neither: a callback into a queue that :meth:`get` waits on with a timeout (a process with
+      several things to wait on).
 
     Parameters
     ----------
     session : zenoh.Session
     key_expr : str
-    poll : bool
-        True: a FIFO handler read with :meth:`try_get` (no callback into this process); False:
-        a callback into a queue that :meth:`get` waits on with a timeout.
+    poll, recv : bool
+        See above.
     capacity : int
-        FIFO capacity (poll mode).
+        FIFO capacity (poll and recv modes).
     """
 
-    def __init__(self, session: zenoh.Session, key_expr: str, *, poll: bool = False, capacity: int = 4096) -> None:
+    #: the waker's period (s) in ``recv`` mode: the granularity of a timed wait
+    WAKE_S = 0.05
+
+    def __init__(self, session: zenoh.Session, key_expr: str, *, poll: bool = False, recv: bool = False,
+                 capacity: int = 4096) -> None:
         self.key_expr = key_expr
         self.poll = poll
+        # RTHS_RECEIVE=callback: the queue instead (bench/zenoh_lockstep.py measures both ways)
+        self.recv = recv and not poll and os.environ.get("RTHS_RECEIVE") != "callback"
+        self._queue: queue.SimpleQueue | None = None
+        self._wake = self._waker = None
         if poll:
             self._sub = session.declare_subscriber(key_expr, zenoh.handlers.FifoChannel(capacity))
-            self._queue = None
+        elif self.recv:
+            # the samples and the waker's, on one FIFO: key_expr/** matches key_expr itself too
+            self._sub = session.declare_subscriber(f"{key_expr}/**", zenoh.handlers.FifoChannel(capacity))
+            self._wake_key = f"{key_expr}/wake"
+            self._wake = session.declare_publisher(self._wake_key, allowed_destination=zenoh.Locality.SESSION_LOCAL)
+            self._stop = threading.Event()
+            self._waker = threading.Thread(target=self._wake_up, name="rths-inbox-waker", daemon=True)
+            self._waker.start()
         else:
-            self._queue: queue.SimpleQueue | None = queue.SimpleQueue()
+            self._queue = queue.SimpleQueue()
             put = self._queue.put
             self._sub = session.declare_subscriber(key_expr, lambda sample: put(sample.payload.to_bytes()))
+
+    def _wake_up(self) -> None:
+        while not self._stop.wait(self.WAKE_S):
+            try:
+                self._wake.put(b"")
+            except zenoh.ZError:   # the session closed under us
+                return
+
+    def _payload(self, sample) -> bytes | None:
+        """The sample's payload, None for the waker's."""
+        if self._wake is not None and str(sample.key_expr) == self._wake_key:
+            return None
+        return sample.payload.to_bytes()
 
     def try_get(self) -> bytes | None:
         """The next payload, or None now."""
         if self._queue is None:
-            sample = self._sub.try_recv()
-            return None if sample is None else sample.payload.to_bytes()
+            while (sample := self._sub.try_recv()) is not None:
+                data = self._payload(sample)
+                if data is not None:
+                    return data
+            return None
         try:
             return self._queue.get_nowait()
         except queue.Empty:
             return None
 
     def get(self, timeout: float) -> bytes | None:
-        """The next payload, waiting up to ``timeout`` s (poll mode sleeps 50 us between tries)."""
+        """The next payload, waiting up to ``timeout`` s (poll mode sleeps 50 us between tries;
+        recv mode blocks in the handler and returns None at the first wake-up past ``timeout``)."""
         if self._queue is not None:
             try:
                 return self._queue.get(timeout=max(0.0, timeout))
             except queue.Empty:
                 return None
         end = time.monotonic() + timeout
+        if self.recv:
+            recv = self._sub.recv
+            while True:
+                data = self.try_get() if timeout <= 0 else self._payload(recv())
+                if data is not None or time.monotonic() >= end:
+                    return data
         while True:
             got = self.try_get()
             if got is not None or time.monotonic() >= end:
@@ -219,10 +301,16 @@ class Inbox:
             time.sleep(50e-6)
 
     def close(self) -> None:
-        try:
-            self._sub.undeclare()
-        except zenoh.ZError:  # the session is already closed
-            pass
+        if self._waker is not None:
+            self._stop.set()
+            self._waker.join(1.0)
+        for decl in (self._sub, self._wake):
+            if decl is None:
+                continue
+            try:
+                decl.undeclare()
+            except zenoh.ZError:  # the session is already closed
+                pass
 
 
 class LivelinessWatch:

@@ -56,6 +56,9 @@ def register(sub) -> None:
     p.add_argument("--policy", choices=["realtime", "continuous", "predicted"],
                    help="time-scale policy of a real-time test (link.policy; implies --realtime): realtime, "
                         "continuous (simulation time advances as data arrives) or predicted (Smith predictor)")
+    p.add_argument("--rt", choices=["auto", "fifo", "off"],
+                   help="real-time scheduling of the sites' loops (realtime.mode): auto (SCHED_FIFO where the "
+                        "system allows it), fifo (refuse to run without it) or off")
     p.add_argument("--force", action="store_true",
                    help="run a real-time coupling the pre-test check refuses (to confirm the prediction)")
     p.add_argument("--wan-delay-ms", type=nonnegative("--wan-delay-ms", "ms", 10000), metavar="MS",
@@ -101,7 +104,20 @@ def _definition(args):
                                     "record.scale": args.scale, "test.duration_s": args.duration,
                                     "link.policy": args.policy, "link.force": True if args.force else None,
                                     "link.wan_delay_ms": args.wan_delay_ms, "link.wan_jitter_ms": args.wan_jitter_ms,
-                                    "link.wan_loss": args.wan_loss, "link.wan_profile": args.wan_profile})
+                                    "link.wan_loss": args.wan_loss, "link.wan_profile": args.wan_profile,
+                                    "realtime.mode": getattr(args, "rt", None)})
+
+
+def _check_scheduling(defn) -> None:
+    """``realtime.mode = "fifo"`` on a system that refuses SCHED_FIFO: one line, before anything starts."""
+    from rths.sites.loop.scheduling import fifo_allowed, how_to_allow
+
+    if defn.realtime and defn.scheduling.mode == "fifo":
+        top = max(defn.scheduling.priority.values())
+        ok, why = fifo_allowed(top)
+        if not ok:
+            raise UserError(f"--rt fifo: SCHED_FIFO is not allowed here ({why}); {how_to_allow(top)}; "
+                            "or run with --rt auto (normal priority where it is not allowed)")
 
 
 def _check_output(path: str | None, flag: str) -> None:
@@ -204,7 +220,7 @@ def start_sites(defn, run_dir: Path, *, relay: bool = False):
                  ["--delay-ms", repr(link.wan_delay_ms / 2.0), "--jitter-ms", repr(link.wan_jitter_ms / 2 ** 0.5),
                   "--loss", repr(link.wan_loss)]))
     if defn.experimental.setup == "can" and defn.experimental.emulator:
-        start("emulator", py + ["site", "emulator", "--test", str(test_file)])
+        start("emulator", py + ["site", "emulator", "--test", str(test_file), "--run-dir", str(run_dir)])
     start("experimental", py + ["site", "experimental", "--test", str(test_file), "--run-dir", str(run_dir)])
     start("numerical", py + ["site", "numerical", "--test", str(test_file), "--run-dir", str(run_dir)])
     # which processes belong to this run (for the lab's operator, and for fault tests)
@@ -310,10 +326,19 @@ def _summary_text(summary: dict) -> str:
     def fmt(v):
         return f"{v:.3f}" if isinstance(v, (int, float)) and not isinstance(v, bool) else "-"
 
+    timing = summary.get("timing")
     lines = [f"test {summary['test']} ({summary['mode']}): {summary['state'].upper()}"
+             + (f", real time {timing['verdict'].upper()}" if timing else "")
              + (f": {summary['reason']}" if summary.get("reason") else "")]
+    if timing and timing["verdict"] != "held":
+        lines.append(f"  timing {timing['verdict']}: {timing['why']} (rths.analysis.timing)")
     if keys:
         lines.append("  " + "  ".join(f"{k} {fmt(crit.get(k))}" for k in keys) + "   (J1 ms, J2-J9 %)")
+    tracking = summary.get("tracking") or {}
+    if tracking and (summary.get("rates") or {}).get("ratio", 1) > 1:
+        keys_t = [k for k in ("J1", "J1_signed", "J2", "J2_true", "J2_floor", "J3") if k in tracking]
+        lines.append(f"  tracking at the lab's {tracking.get('tracking_rate_hz', 0):g} Hz: "
+                     + "  ".join(f"{k} {fmt(tracking.get(k))}" for k in keys_t))
     if isinstance(crit.get("peak_drift_m"), list):   # the MR damper building
         drifts = ", ".join(f"{1e3 * d:.2f}" for d in crit["peak_drift_m"])
         lines.append(f"  building ({crit.get('strategy')}): peak drifts {drifts} mm, normalised peak drift "
@@ -327,6 +352,10 @@ def _summary_text(summary: dict) -> str:
     link = summary.get("link") or {}
     if link:
         lines.append(f"  link check: {link.get('advice')}" + ("  [forced]" if link.get("forced") else ""))
+    rates = summary.get("rates") or {}
+    if rates:
+        lines.append(f"  rates: numerical site {rates['numerical_hz']:g} Hz, lab {rates['actuator_hz']:g} Hz"
+                     + (f" ({rates['ratio']} periods per step)" if rates.get("ratio", 1) > 1 else ""))
     if loop.get("policy") and loop["policy"] != "lockstep":
         extra = f", {loop['slowdown']:.2f}x slower than real time" if loop.get("slowdown") else ""
         smith = loop.get("smith_model_error")
@@ -337,6 +366,15 @@ def _summary_text(summary: dict) -> str:
         denied = "not counted ([security] audit = true counts them)" if sec.get("denied") is None else sec["denied"]
         lines.append(f"  security: refused {sec['refused']} peers, denied messages {denied}, duplicate certificates "
                      f"{sec['duplicates']}" + ("; see summary.json security.examples" if sec["examples"] else ""))
+    rt = summary.get("realtime") or {}
+    if rt:
+        def got(g: dict) -> str:
+            cpus = f" cpu {','.join(map(str, g['cpus']))}" if g.get("cpus") else ""
+            return f"{g.get('policy')} {g.get('priority')}{cpus}" + (" (demoted)" if g.get("demoted") else "")
+
+        lines.append("  scheduling: " + ", ".join(f"{site} {got(g)}" for site, g in rt.items()))
+        refused = {g["why"] for g in rt.values() if "not allowed" in (g.get("why") or "")}
+        lines += [f"  {why}" for why in sorted(refused)[:1]]
     lines.append(f"  run directory {summary['run_dir']}")
     return "\n".join(lines)
 
@@ -391,12 +429,15 @@ def run(args) -> int:
     if done is not None:
         return done
     defn = _definition(args)
+    _check_scheduling(defn)
     _check_output(args.json, "--json")
     check_folder(args.runs_dir, "--runs-dir", create=not args.check)
     if defn.experimental.setup == "can" and not args.attach:
         from rths.cli.common import check_bus
 
         check_bus(defn.experimental.bus, "experimental.bus")
+    if not args.quiet and not args.check:
+        print(f"rths run: rates: {defn.rates.text()}", file=sys.stderr, flush=True)
     injections = [parse_injection(text) for text in args.inject or []]
     if args.live and args.live_port:
         _check_port_free(args.live_port)
@@ -488,9 +529,9 @@ def run(args) -> int:
         if relay is not None:
             relay.stop()
     summary = {
-        "test": defn.test.name, "mode": defn.test.mode, "rate_hz": defn.test.rate_hz,
-        "state": outcome.state, "reason": outcome.reason,
-        "criteria": outcome.criteria, "loop": outcome.loop,
+        "test": defn.test.name, "mode": defn.test.mode, "rate_hz": defn.rate_hz, "rates": defn.rates.as_dict(),
+        "state": outcome.state, "reason": outcome.reason, "timing": outcome.timing,
+        "criteria": outcome.criteria, "tracking": outcome.tracking, "loop": outcome.loop,
         "sites": {name: {"pid": procs[name].pid, "exit_code": codes.get(name),
                          "log": f"{name}.log",
                          "mcap": f"{name}.mcap" if (run_dir / f"{name}.mcap").exists() else None,
@@ -505,6 +546,8 @@ def run(args) -> int:
         "energy": (outcome.reports.get("experimental") or {}).get("energy"),
         "can": (outcome.reports.get("experimental") or {}).get("can"),
         "link": outcome.link,
+        "k_exp": outcome.k_exp,
+        "realtime": _realtime(outcome, run_dir),
         "accepted": outcome.accepted,
         "events": outcome.events,
         "security": merge_security(outcome.reports),
@@ -523,6 +566,18 @@ def run(args) -> int:
     _analyze(run_dir, args.quiet)
     print(_summary_text(summary))
     return 0 if outcome.state == "completed" else 1
+
+
+def _realtime(outcome, run_dir: Path) -> dict:
+    """What each site's loop thread got (its scheduling), the emulator's from its file."""
+    out = dict(outcome.realtime)
+    emu = run_dir / "emulator.realtime.json"
+    if emu.is_file():
+        try:
+            out["emulator"] = json.loads(emu.read_text())
+        except (OSError, ValueError):
+            pass
+    return out
 
 
 def _node_ids(defn) -> list[int]:

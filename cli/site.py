@@ -80,7 +80,7 @@ def run(args) -> int:
     # The loop shares the GIL with the recorder's writer thread and zenoh's callbacks: at the
     # default 5 ms switch interval a waking loop can wait a whole interval for a busy writer, which
     # is five periods at 1024 Hz.  At 100 us the writer gives the GIL back within a tenth of one.
-    sys.setswitchinterval(1e-4)
+    sys.setswitchinterval(defn.scheduling.switch_interval_us * 1e-6)
     from rths.cli.common import check_folder
 
     run_dir = check_folder(args.run_dir, "--run-dir")   # created when missing
@@ -89,7 +89,10 @@ def run(args) -> int:
 
         check_bus(defn.experimental.bus, "experimental.bus")
     if args.role == "emulator":
-        return _emulator(defn)
+        return _emulator(defn, run_dir)
+    from rths.bus.zenoh import size_runtime
+
+    size_runtime(defn.scheduling.zenoh_runtime)   # before the session opens
     listen, connect = _endpoints(args, defn, args.role)
     # zenoh's own log (its refusals among it) into this site's log, before any session opens
     from rths.bus.zenoh_log import AUDIT_FILTER, DEFAULT_FILTER, ZenohLog
@@ -108,12 +111,16 @@ def run(args) -> int:
                               spawn_emulator=args.spawn_emulator, start_timeout=args.start_timeout)
 
 
-def _emulator(defn) -> int:
-    """The emulated lab's actuator controllers on the test's bus (what ``rths emulator`` runs)."""
+def _emulator(defn, run_dir: Path | None) -> int:
+    """The emulated lab's actuator controllers on the test's bus (what ``rths emulator`` runs), its
+    loop at the test's real-time scheduling (what it got: ``emulator.realtime.json`` in the run
+    directory)."""
+    import json
     import threading
 
     from rths.emulator.host import serve_emulator
     from rths.sites.distributed.experimental import emulator_config
+    from rths.sites.loop.scheduling import LoopScheduling, scheduling_plan
 
     if defn.experimental.setup != "can":
         raise UserError("emulator: the test's experimental.setup is 'emulated' (the plant runs inside the "
@@ -121,5 +128,12 @@ def _emulator(defn) -> int:
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())
-    serve_emulator(defn.experimental.bus, emulator_config(defn), stop=stop)
+    rt = defn.scheduling
+    with LoopScheduling("emulator", scheduling_plan(rt, "emulator", defn.realtime)) as grant:
+        # a real-time loop blocks on the bus; at normal priority it polls around each SYNC
+        spin = (rt.spin_us if grant.policy == "SCHED_FIFO" else defn.experimental.emulator_spin_us) * 1e-6
+        print(f"rths site emulator: {grant.policy} {grant.priority}: {grant.why}", file=sys.stderr, flush=True)
+        if run_dir is not None:
+            (run_dir / "emulator.realtime.json").write_text(json.dumps(grant.as_dict() | {"spin_us": spin * 1e6}))
+        serve_emulator(defn.experimental.bus, emulator_config(defn), stop=stop, spin=spin)
     return 0

@@ -40,7 +40,7 @@ import re
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationError, field_validator, model_validator
 
 from rths.config.loader import read_toml_file, validation_message
 from rths.config.registry import BUILT_INTO_SITES, structure_kinds, structure_plugin
@@ -64,7 +64,8 @@ class TestSection(_Section):
     # the seed's experiments run in one process unless they ask for the distributed sites
     # (rths.experiments); every other test runs through them
     sites: Literal["distributed"] = "distributed"
-    rate_hz: float = Field(1024.0, gt=0)
+    rate_hz: float | None = Field(None, gt=0, description="the numerical site's rate (default: chosen for the "
+                                     "structure and the lab's clock, rths.config.rates)")
     duration_s: float | None = Field(None, gt=0, description="keep the first S seconds of the record")
 
     @field_validator("name")
@@ -76,8 +77,8 @@ class TestSection(_Section):
 
     @field_validator("rate_hz")
     @classmethod
-    def _rate(cls, v: float) -> float:
-        if not (math.isfinite(v) and 64.0 <= v <= 65536.0):
+    def _rate(cls, v: float | None) -> float | None:
+        if v is not None and not (math.isfinite(v) and 64.0 <= v <= 65536.0):
             raise ValueError("give a loop rate between 64 and 65536 Hz (the benchmark runs at 4096)")
         return v
 
@@ -90,6 +91,9 @@ class StructureSection(_Section):
     case: int = Field(1, ge=1, le=4, strict=True)
     damping: float | None = Field(None, gt=0, lt=1, description="a plug-in building's modal damping ratio (0.02)")
     integrator: str | dict | None = Field(None, description='default "rk4" (vrths); the script\'s own (opensees)')
+    k_exp: float | Literal["auto"] = Field("auto", description="operator splitting: the stiffness (N/m) that carries "
+                                           "the measured force across each numerical step; auto: the specimen "
+                                           "stiffness the lab identified (0: the force is held)")
     # an OpenSees model (rths.structures.opensees): the script and the interface DOFs
     opensees: str | None = None
     interface: list[list[int]] | None = None
@@ -104,6 +108,13 @@ class StructureSection(_Section):
         kinds = (*BUILT_INTO_SITES, *structure_kinds())
         if v not in kinds:
             raise ValueError(f"unknown structure kind {v!r}{did_you_mean(v, kinds)}; choose from: {', '.join(kinds)}")
+        return v
+
+    @field_validator("k_exp")
+    @classmethod
+    def _k_exp(cls, v):
+        if v != "auto" and not (math.isfinite(v) and v >= 0):
+            raise ValueError('give a stiffness in N/m >= 0, or "auto" (the specimen stiffness the lab identifies)')
         return v
 
     @model_validator(mode="after")
@@ -218,7 +229,8 @@ class ExperimentalSection(_Section):
     seed: int = Field(0, ge=0, le=2 ** 32 - 1)
     noise: bool = True
     perturbed_seed: int | None = Field(None, ge=0)
-    actuator_rate_hz: float | None = Field(None, gt=0, description="multi-rate: the lab's loop rate, a multiple of test.rate_hz")
+    actuator_rate_hz: float | None = Field(None, gt=0, description="the lab's loop rate, a multiple of test.rate_hz "
+                                              "(default: test.rate_hz when the test sets it, else 1024)")
     stroke_m: float = Field(7e-3, gt=0)
     velocity_mps: float = Field(0.3, gt=0)
     force_N: float = Field(8900.0, gt=0)
@@ -337,6 +349,49 @@ class SemiActiveSection(_Section):
         return self
 
 
+class RealtimeSection(_Section):
+    """``[realtime]``: the scheduling of each site's loop thread (:mod:`rths.sites.loop.scheduling`).
+
+    ``mode``: ``auto`` (SCHED_FIFO where the system allows it, else normal priority and one line
+    saying how to allow it), ``fifo`` (refuse the test where it is not allowed) or ``off``.
+    ``priority``: SCHED_FIFO priority per site (the emulator's nodes and the lab's loop above the
+    numerical site).  ``cpus``: ``"auto"`` (:func:`rths.sites.loop.scheduling.cpu_plan`),
+    ``"none"``, or a CPU list per site.  The watchdog demotes a loop thread that ran more than
+    ``busy_limit`` of a core over ``watchdog_s``.  ``spin_us``: how long the lab's clock and the
+    emulator spin before each tick when their loop is SCHED_FIFO (``experimental.spin_us`` and
+    ``emulator_spin_us`` apply at normal priority).  ``helper_priority``: SCHED_FIFO priority of
+    the helper threads of the site processes (zenoh's runtime, the recorder's feeder) while the
+    loop runs (0: normal).  ``zenoh_lowlatency``: zenoh's low-latency transport on every peer.
+    ``zenoh_runtime``: the
+    ``ZENOH_RUNTIME`` sizing of zenoh's runtimes (``"auto"``: one worker per runtime on a machine
+    of up to 4 cores, zenoh's own default beyond).  ``switch_interval_us``: the sites' GIL switch
+    interval (``sys.setswitchinterval``).
+    """
+
+    mode: Literal["auto", "fifo", "off"] = "auto"
+    priority: dict[Literal["numerical", "experimental", "emulator"], int] = Field(
+        default_factory=lambda: {"emulator": 82, "experimental": 80, "numerical": 70})
+    cpus: Literal["auto", "none"] | dict[Literal["numerical", "experimental", "emulator"], list[int]] = "auto"
+    mlock: bool = True
+    dma_latency: bool = Field(True, description="hold /dev/cpu_dma_latency at 0 while the test runs")
+    busy_limit: float = Field(0.9, gt=0, le=1)
+    watchdog_s: float = Field(2.0, gt=0, le=60)
+    spin_us: float = Field(0.0, ge=0, le=1e6, description="spin before each tick under SCHED_FIFO")
+    helper_priority: int = Field(0, ge=0, le=89, description="SCHED_FIFO priority of each site's helper threads: "
+                                 "zenoh's runtime and the recorder's feeder (0: normal)")
+    zenoh_runtime: str = Field("auto", description='ZENOH_RUNTIME (RON), "auto" or "default"')
+    zenoh_lowlatency: bool = Field(False, description="zenoh's low-latency unicast transport (QoS off) on every peer")
+    switch_interval_us: float = Field(100.0, gt=0, le=1e5)
+
+    @field_validator("priority")
+    @classmethod
+    def _priorities(cls, v: dict) -> dict:
+        for site, p in v.items():
+            if not 1 <= int(p) <= 89:
+                raise ValueError(f"priority.{site} = {p}: give a SCHED_FIFO priority 1..89 (90 is the watchdog's)")
+        return {"emulator": 82, "experimental": 80, "numerical": 70} | v
+
+
 class SecuritySection(_Section):
     """``[security]``: mutual TLS and access control between the sites (:mod:`rths.bus.security`).
 
@@ -362,6 +417,8 @@ def _specimen_of(kind: str) -> str | None:
 class TestDefinition(_Section):
     """A whole hybrid test (the sections above); :func:`load_test` reads one from TOML."""
 
+    _plan: Any = PrivateAttr(default=None)
+
     test: TestSection = Field(default_factory=TestSection)
     structure: StructureSection = Field(default_factory=StructureSection)
     record: RecordSection = Field(default_factory=RecordSection)
@@ -372,6 +429,7 @@ class TestDefinition(_Section):
     sites: SitesSection = Field(default_factory=SitesSection)
     safety: SafetySection = Field(default_factory=SafetySection)
     security: SecuritySection = Field(default_factory=SecuritySection)
+    scheduling: RealtimeSection = Field(default_factory=RealtimeSection, alias="realtime")
     semiactive: SemiActiveSection | None = None
     #: the folder relative paths in the file are resolved against (not written back)
     base_dir: str | None = Field(None, exclude=True)
@@ -400,15 +458,17 @@ class TestDefinition(_Section):
 
     @model_validator(mode="after")
     def _rates(self) -> TestDefinition:
-        rate = self.experimental.actuator_rate_hz
-        if rate is not None:
-            ratio = rate / self.test.rate_hz
-            if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
-                raise ValueError(f"experimental.actuator_rate_hz = {rate:g} must be a whole multiple of "
-                                 f"test.rate_hz = {self.test.rate_hz:g}")
-            if round(ratio) > 1 and self.test.mode == "lockstep":
-                raise ValueError("experimental.actuator_rate_hz: a multi-rate test runs in real time "
-                                 "(the lab's predictor-corrector fills the steps); set test.mode = \"realtime\"")
+        from rths.config.rates import rate_plan
+
+        plan = rate_plan(self)
+        ratio = plan.actuator_hz / plan.numerical_hz
+        if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+            raise ValueError(f"experimental.actuator_rate_hz = {plan.actuator_hz:g} must be a whole multiple of "
+                             f"test.rate_hz = {plan.numerical_hz:g}")
+        if round(ratio) > 1 and self.test.mode == "realtime" and self.link.policy == "predicted":
+            raise ValueError("experimental.actuator_rate_hz: the predicted policy runs the numerical step at the "
+                             "lab's rate; drop actuator_rate_hz or use link.policy = \"realtime\"")
+        self._plan = plan
         return self
 
     @model_validator(mode="after")
@@ -423,20 +483,29 @@ class TestDefinition(_Section):
         return self
 
     @property
+    def rates(self):
+        """The two rates and why (:func:`rths.config.rates.rate_plan`)."""
+        return self._plan
+
+    @property
+    def rate_hz(self) -> float:
+        """The numerical site's rate (Hz): ``test.rate_hz``, or the one chosen for the structure."""
+        return self._plan.numerical_hz
+
+    @property
     def dt(self) -> float:
         """The numerical step (s)."""
-        return 1.0 / self.test.rate_hz
+        return 1.0 / self._plan.numerical_hz
 
     @property
     def actuator_dt(self) -> float:
         """The lab's loop period (s): the numerical step unless the test is multi-rate."""
-        rate = self.experimental.actuator_rate_hz or self.test.rate_hz
-        return 1.0 / rate
+        return 1.0 / self._plan.actuator_hz
 
     @property
     def ratio(self) -> int:
         """Actuator periods per numerical step (1 unless multi-rate)."""
-        return int(round(self.dt / self.actuator_dt))
+        return self._plan.ratio
 
     @property
     def realtime(self) -> bool:

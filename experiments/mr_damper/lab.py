@@ -286,7 +286,7 @@ def numerical_model(defn):
                 "mean_current_command_A": float(np.mean(np.abs(sub.commands[:m]))) if m else 0.0}
 
     return NumericalModel(sub, None, f"MR damper building (3 storeys), {strategy}, {name} at "
-                          f"{defn.test.rate_hz:g} Hz, {ag.size} steps", extra_criteria=building_criteria)
+                          f"{defn.rate_hz:g} Hz, {ag.size} steps", extra_criteria=building_criteria)
 
 def lab_setup(defn):
     """The emulated MR damper lab of a test definition (:func:`damper_setup` at its rates)."""

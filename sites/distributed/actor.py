@@ -38,6 +38,7 @@ from rths.bus.zenoh import Inbox, LivelinessWatch, key
 from rths.errors import LinkSilentError, RthsError
 from rths.seams import SupervisedSite
 from rths.sites.loop.hybrid import Lockstep, LoopTiming, Periodic, StepSeries
+from rths.sites.loop.multirate import MultiRate
 
 __all__ = ["ActorSite", "ServeReport", "Policy"]
 
@@ -85,6 +86,8 @@ class ServeReport:
     events_total: int = 0                          # all of them (every one is in the MCAP events)
     slowdown: float | None = None       # continuous: wall time over simulated time
     clock_t0_unix: float | None = None  # real time: the wall time the lab's clock started (its t = 0)
+    realtime: dict | None = None        # what the loop thread's scheduling got (rths.sites.loop.scheduling.Grant)
+    tracking: dict | None = None        # multi-rate: the tracking criteria at the actuator's rate
     xd: StepSeries | list = field(default_factory=list, repr=False)   # the targets executed (received or predicted)
 
     #: late-data transitions kept in :attr:`events` (a half-hour test on a noisy link has tens of thousands)
@@ -131,9 +134,10 @@ class ActorSite:
                                               priority=zenoh.Priority.REAL_TIME, express=True)
         self._status = session.declare_publisher(key(test_id, "experimental", "status"))
         self._events = session.declare_publisher(key(test_id, "experimental", "event"))
-        # real time spins: poll a FIFO; lockstep blocks: a callback into a queue wakes it fastest
+        # real time never waits for the link: poll a FIFO; lockstep waits: in the FIFO's recv() on
+        # the loop thread, which zenoh's receiving thread wakes directly
         self.realtime = bool(realtime)
-        self._inbox = Inbox(session, key(test_id, "numerical", "trial"), poll=self.realtime)
+        self._inbox = Inbox(session, key(test_id, "numerical", "trial"), poll=self.realtime, recv=not self.realtime)
         self._commands = Inbox(session, key(test_id, "coordinator", "command"), poll=True)
         self._decode = Decoder("numerical")
         self.stop_reason: str | None = None
@@ -169,12 +173,21 @@ class ActorSite:
         self._schedule = (0.0, 1.0)   # predicted: (wall time the schedule sends trial 0, period)
         self._lat = StepSeries(n_steps)   # link round trips (s)
         self._stale: list[tuple[int, float, float, float]] = []   # (k, x_d, v_d, a_d)
-        serve = {"lockstep": self._serve_lockstep, "realtime": self._serve_realtime,
+        multirate = isinstance(self.local, MultiRate)
+        if multirate and policy.name not in ("realtime", "lockstep"):
+            raise ValueError(f"policy {policy.name!r} drives the lab's loop itself; the site was built multi-rate")
+        serve = {"lockstep": self._serve_lockstep, "realtime": self._serve_multirate if multirate else self._serve_realtime,
                  "predicted": self._serve_realtime, "continuous": self._serve_continuous}[policy.name]
         rep = self._rep
         try:
+            if multirate:   # real time: the lab's clock, and the trials as they arrive, every actuator period
+                realtime = clock.period > 0
+                self.local.attach(clock if realtime else None, source=self._hand_trials if realtime else None)
+                self.local.prepare(n_steps)
             self.local.reset(clock.period)
             serve(n_steps, clock, policy)
+            if multirate and rep.state == "completed":
+                rep.tracking = self.local.tracking_criteria()
         except LinkSilentError as exc:
             rep.state, rep.reason = "aborted", str(exc)
         except (RthsError, TimeoutError) as exc:   # a CAN cycle that never completed, a protocol fault
@@ -191,14 +204,22 @@ class ActorSite:
     def _serve_lockstep(self, n_steps: int, clock, policy: Policy) -> None:  # noqa: ARG002 - the interface's signature
         rep, local = self._rep, self.local
         one = local.n_actuators == 1
+        # a multi-rate site interpolates between targets k and k + 1: it needs both before step k
+        ahead = 1 if isinstance(local, MultiRate) else 0
+        given: dict[int, Trial] = {}
         for k in range(n_steps):
-            self._drain(k)
-            trial = self._trials.pop(k, None) or self._wait_trial(k, self.link_timeout * (4 if k == 0 else 1))
-            if trial is None:
-                rep.state, rep.reason = "aborted", self.stop_reason
-                return
-            xd, vd, ad = _values(trial, one)
-            local.set_trial(k, xd, vd, ad, np.array(trial.aux) if trial.aux else None)
+            for i in range(k, min(k + ahead, n_steps - 1) + 1):
+                if i in given:
+                    continue
+                self._drain(i)
+                trial = self._trials.pop(i, None) or self._wait_trial(i, self.link_timeout * (4 if i == 0 else 1))
+                if trial is None:
+                    rep.state, rep.reason = "aborted", self.stop_reason
+                    return
+                xd_i, vd_i, ad_i = _values(trial, one)
+                local.set_trial(i, xd_i, vd_i, ad_i, np.array(trial.aux) if trial.aux else None)
+                given[i] = trial
+            xd, vd, ad = _values(given.pop(k), one)
             rep.xd.append(xd)
             xm, fm = local.get_daq(k)
             if self._publish(k, xd, vd, ad, xm, fm, False, 0.0, realtime=False):
@@ -296,6 +317,59 @@ class ActorSite:
             rep.late_data.update(buffer_late=buffer.late, buffer_dropped=buffer.dropped, playout_ms=policy.playout_s * 1e3)
         rep.timing = LoopTiming(clock.period, np.asarray(lateness), np.asarray(late_daq),
                                 np.asarray(can_latency), clock.skipped, clock.late).summary()
+
+    def _serve_multirate(self, n_steps: int, clock: Periodic, policy: Policy) -> None:  # noqa: ARG002 - the dispatch's signature
+        """Real time through :class:`~rths.sites.loop.multirate.MultiRate`: the lab's clock never
+        waits for the network; every numerical step runs its ``ratio`` actuator periods with the
+        command made from the targets that arrived, and its measurement is published at its last
+        period whatever the link did (the numerical site steps at its own rate, paced by it)."""
+        rep, mr = self._rep, self.local
+        if mr.n_actuators != 1:
+            raise ValueError("the real-time policies drive one actuator (use lockstep for several)")
+        first = self._wait_trial(0, self.link_timeout * 4)   # the first trial starts the clock
+        if first is None:
+            rep.state, rep.reason = "aborted", self.stop_reason
+            return
+        mr.start_from(first.xd[0], np.array(first.aux) if first.aux else None)
+        for early in sorted(self._trials):   # trial 1 comes right behind trial 0
+            t = self._trials.pop(early)
+            mr.set_trial(t.k, t.xd[0], t.vd[0], t.ad[0], np.array(t.aux) if t.aux else None)
+        for k in range(n_steps):
+            late_before = mr.generators[0].late_steps
+            xm, fm = mr.get_daq(k)
+            if k == 0:
+                rep.clock_t0_unix = clock.first_tick_unix()
+            g = mr.generators[0]
+            predicted = g.late_steps > late_before
+            rep.predicted_steps += predicted
+            xd, vd, ad = mr.step_target
+            # published whatever happened: a lab that stopped within the step tells the numerical
+            # site at once (the step it awaits carries the void), it does not go silent
+            stop = self._publish(k, xd, vd, ad, xm, fm, predicted, mr.step_lateness, realtime=True)
+            if mr.aborted:   # no trial for too long: the link's failure, not the specimen's
+                rep.state, rep.reason = "aborted", mr.void_reason
+            if stop or mr.aborted:
+                break
+        g = mr.generators[0]
+        rep.held_steps = -(-g.held // mr.ratio)    # periods held, in numerical steps (rounded up)
+        rep.late_data = mr.late_data()
+        timing = mr.timing()
+        rep.timing = timing.summary() if timing is not None else None
+
+    def _hand_trials(self) -> None:
+        """Every actuator period of a multi-rate step: the trials that arrived, to the generator."""
+        get, mr = self._inbox.try_get, self.local
+        while (data := get()) is not None:
+            msg = self._decode(data)
+            if not isinstance(msg, Trial) or not self._seq_check.accept(msg.seq, self._last_seq):
+                continue
+            self._last_seq = msg.seq
+            sent = self._daq_sent_ns.pop(msg.k - 2, None)   # trial k+1 answers daq k-1
+            if sent is not None:
+                self._lat.append((time.monotonic_ns() - sent) * 1e-9)
+            if msg.k * mr.ratio < mr.tick:   # its step began before it came: it only steers the later ones
+                self._rep.late_targets += 1
+            mr.set_trial(msg.k, msg.xd[0], msg.vd[0], msg.ad[0], np.array(msg.aux) if msg.aux else None)
 
     def _serve_continuous(self, n_steps: int, clock: Periodic, policy: Policy) -> None:
         """Continuous testing (and multi-rate): the predictor-corrector fills each step with

@@ -41,6 +41,10 @@ class RunOutcome:
     accepted: dict = field(default_factory=dict)     # each site's answer to the proposal
     link: dict = field(default_factory=dict)         # the pre-test check of a real-time test
     events: list = field(default_factory=list)       # (seconds since start, site, state, detail)
+    realtime: dict = field(default_factory=dict)     # each site's loop scheduling (what it got)
+    tracking: dict = field(default_factory=dict)     # multi-rate: J1-J3, J2_true at the actuator's rate
+    timing: dict | None = None                       # real time: did it hold (rths.analysis.timing)
+    k_exp: dict | None = None                        # the numerical site's operator splitting
 
 
 class Coordinator:
@@ -171,7 +175,7 @@ class Coordinator:
                 out.state, out.reason = "aborted", str(exc)
                 self.command("abort", reason=out.reason)
                 return out
-        self.command("start", n_steps=n_steps, mode=self.defn.test.mode, rate_hz=self.defn.test.rate_hz,
+        self.command("start", n_steps=n_steps, mode=self.defn.test.mode, rate_hz=self.defn.rate_hz,
                      policy=policy, model=(answers["experimental"].get("model") or {}).get("data"))
         if run_timeout is None:   # a lockstep run over CAN goes at about 5000 steps/s; leave room
             slow = policy.get("pace", 1) / self.defn.ratio if policy.get("name") == "continuous" else 1.0
@@ -228,6 +232,7 @@ class Coordinator:
             out.state, out.reason = "aborted", f"the {site} site {why}"
             self.command("abort", reason=out.reason)
             return out
+        out.realtime = {site: body["realtime"] for site, body in reports.items() if body.get("realtime")}
         outcomes = {num["outcome"], exp["outcome"]}
         if "aborted" in outcomes:
             out.state = "aborted"
@@ -240,6 +245,11 @@ class Coordinator:
         out.criteria = dict(num.get("criteria") or {})
         if out.criteria.get("J2_floor") is None and exp.get("J2_floor") is not None:
             out.criteria["J2_floor"] = exp["J2_floor"]
+        # multi-rate: the tracking criteria at the actuator's rate, from the lab's own record (the
+        # numerical site sees the actuator only at its steps)
+        out.tracking = dict(exp.get("tracking") or {})
+        out.timing = exp.get("timing_verdict")
+        out.k_exp = num.get("k_exp")
         return out
 
 

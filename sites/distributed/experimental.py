@@ -212,6 +212,8 @@ def serve_experimental(defn: TestDefinition, *, listen: list[str], connect: list
     from rths.sites.lab.can_setup import CanSetup
     from rths.sites.loop.hybrid import Periodic
     from rths.sites.loop.local import LocalSite
+    from rths.sites.loop.multirate import MultiRate
+    from rths.sites.loop.scheduling import LoopScheduling, scheduling_plan
 
     test_id = defn.test.name
     from rths.sites.distributed.secure import site_session
@@ -264,6 +266,10 @@ def serve_experimental(defn: TestDefinition, *, listen: list[str], connect: list
                     say({"state": "refused", "reasons": reasons})
                     continue
                 local = supervise(defn, LocalSite(controller, setup))
+                if multi_rate(defn):   # the lab's loop makes the command between the numerical site's targets
+                    link = defn.link
+                    local = MultiRate(local, defn.ratio, defn.actuator_dt, extrapolate_s=link.extrapolate_ms * 1e-3,
+                                      hold_s=link.hold_ms * 1e-3)
                 if run_dir is not None:
                     from rths.sites.distributed.numerical import open_recorder
 
@@ -275,8 +281,10 @@ def serve_experimental(defn: TestDefinition, *, listen: list[str], connect: list
                         dt_act = defn.actuator_dt    # (the CANopen cycle counter is the step + 1)
                         setup.master.frame_hook = (lambda d, cob, data, k:
                                                    recorder.log_can(k - 1, (k - 1) * dt_act, cob, data, d))  # noqa: B023 - called within this iteration
-                actor = ActorSite(session, test_id, local, watch=watch, dt=defn.actuator_dt, realtime=defn.realtime,
+                actor = ActorSite(session, test_id, local, watch=watch, dt=defn.dt, realtime=defn.realtime,
                                   link_timeout=defn.sites.link_timeout_s, recorder=recorder)
+                if isinstance(local, MultiRate):   # late-data transitions to the events stream
+                    local.set_on_event(actor._late_event)
                 info = {"state": "accepted", "controller": defn.controller.name,
                         "setup": defn.experimental.setup if defn.experimental.setup == "emulated" else defn.experimental.bus}
                 if model is not None:
@@ -288,11 +296,18 @@ def serve_experimental(defn: TestDefinition, *, listen: list[str], connect: list
 
                 n_steps = int(msg.body["n_steps"])
                 policy = Policy.from_dict(msg.body.get("policy") or {"name": "realtime" if defn.realtime else "lockstep"})
-                clock = (Periodic(defn.actuator_dt, spin=min(defn.actuator_dt, defn.experimental.spin_us * 1e-6),
-                                  **_catch_up(policy, defn.actuator_dt)) if defn.realtime else None)
-                probe_sub.undeclare()   # no callbacks into the spinning loop
+                probe_sub.undeclare()   # no callbacks into the real-time loop
                 say({"state": "running"})
-                report = actor.serve(n_steps, clock, policy)
+                scheduling = LoopScheduling("experimental", scheduling_plan(defn.scheduling, "experimental", defn.realtime),
+                                            helper_tids=(recorder.thread_id,) if recorder is not None else ())
+                with scheduling as grant:
+                    spin = lab_spin_s(defn, grant.policy == "SCHED_FIFO")
+                    clock = (Periodic(defn.actuator_dt, spin=min(defn.actuator_dt, spin),
+                                      **_catch_up(policy, defn.actuator_dt)) if defn.realtime else None)
+                    if isinstance(setup, CanSetup):   # a loop that does not spin blocks on the TPDOs too
+                        setup.poll_tpdos = spin > 0
+                    report = actor.serve(n_steps, clock, policy)
+                report.realtime = grant.as_dict() | {"spin_us": spin * 1e6}
                 code = _finish(defn, actor, report, say)
                 _await_exit(commands, decode)
                 break
@@ -317,6 +332,40 @@ def serve_experimental(defn: TestDefinition, *, listen: list[str], connect: list
                 pass
         session.close()
     return code
+
+
+def multi_rate(defn: TestDefinition) -> bool:
+    """Whether the lab's loop runs behind :class:`~rths.sites.loop.multirate.MultiRate`: every
+    real-time test of the ``realtime`` policy (whatever the ratio: its late targets are
+    extrapolated, braked to rest and rejoined without a kink), and a lockstep test whose numerical
+    step spans several actuator periods."""
+    if defn.realtime:
+        return defn.link.policy == "realtime"
+    return defn.ratio > 1
+
+
+def lab_spin_s(defn: TestDefinition, fifo: bool) -> float:
+    """How long the lab's clock spins before each tick (s): ``realtime.spin_us`` when its loop is
+    SCHED_FIFO (a FIFO thread that spins takes its core from everything at normal priority),
+    ``experimental.spin_us`` at normal priority (a process that sleeps to its tick wakes late on a
+    virtual machine: ``bench/vm_wakeup.py``)."""
+    return (defn.scheduling.spin_us if fifo else defn.experimental.spin_us) * 1e-6
+
+
+def run_timing_verdict(defn: TestDefinition, report):
+    """:func:`rths.analysis.timing.timing_verdict` of a real-time run's report (None in lockstep):
+    its missed cycles, the steps it ran on late targets, and its longest hold (the newest
+    target's worst lateness beyond the extrapolation bound)."""
+    from rths.analysis.timing import timing_verdict
+
+    timing = report.timing
+    if not defn.realtime or not timing or not report.steps:
+        return None
+    late = report.late_data or {}
+    hold = max(0.0, float(late.get("worst_late_ms") or 0.0) - defn.link.extrapolate_ms)
+    if report.policy == "continuous":   # its extrapolation is the normal run of the generator
+        hold = float(late.get("worst_late_ms") or 0.0)
+    return timing_verdict(timing["missed_percent"], 100.0 * report.predicted_steps / report.steps, hold)
 
 
 def _catch_up(policy, period: float) -> dict:
@@ -357,7 +406,9 @@ def _finish(defn: TestDefinition, actor, report, say) -> int:
     if report.state != "completed":   # the others learn at once; the ramp to rest comes next
         say({"state": "stopping", "outcome": report.state, "reason": report.reason, "k": report.steps})
     floor = None
-    if report.steps and report.state == "completed":
+    if report.tracking:   # multi-rate: the tracking criteria at the actuator's rate, the floor with them
+        floor = report.tracking.get("J2_floor")
+    elif report.steps and report.state == "completed":
         xd = np.array(report.xd, dtype=float)
         err = local.setup.ideal_sensor_error(xd)
         if err is not None:
@@ -376,11 +427,16 @@ def _finish(defn: TestDefinition, actor, report, say) -> int:
     if actor.recorder is not None:   # a full queue is counted and reported, never silent
         body["recording"] = actor.recorder.stats()
     body["security"] = security_report(defn)
+    verdict = run_timing_verdict(defn, report)
+    if verdict is not None:
+        body["timing_verdict"] = verdict.as_dict()
     say(body)
     rec = actor.recorder
     if rec is not None:   # what the next morning's analysis needs that the streams do not carry
         rec.write_metadata("rths.report", {"state": report.state, "reason": report.reason or "",
-                                           "J2_floor": "" if floor is None else repr(floor), "actuators": actuators})
+                                           "J2_floor": "" if floor is None else repr(floor), "actuators": actuators,
+                                           "timing": "" if verdict is None else verdict.verdict,
+                                           "timing_why": "" if verdict is None else verdict.why})
         rec.log_event("info" if report.state == "completed" else "error",
                       f"test {report.state}" + (f": {report.reason}" if report.reason else "") +
                       f"; actuators {actuators}", name="life-cycle")

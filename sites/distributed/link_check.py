@@ -69,8 +69,9 @@ def policy_parameters(defn: TestDefinition, stats) -> dict:
         # the lab runs each trial a fixed delay after it was sent: a bound of the uplink's p99
         playout = playout_delay_s(stats, link.playout_margin_ms * 1e-3)
         out["playout_s"] = math.ceil(playout / defn.dt) * defn.dt
-    if link.policy == "continuous" or defn.ratio > 1:
-        out["name"] = "continuous"
+    if link.policy == "realtime" and defn.ratio > 1:
+        out["ratio"] = defn.ratio   # multi-rate: the lab's loop makes the command between the targets
+    if link.policy == "continuous":
         # target i + 1 answers the measurement taken at target i: it must arrive within the
         # extrapolation limit of the next step (Mosqueda et al. 2008)
         out["pace"] = link.pace or continuous_pace(stats.p99_s, defn.dt, defn.actuator_dt, link.extrapolation_limit)

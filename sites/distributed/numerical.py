@@ -27,6 +27,7 @@ from rths.errors import LinkSilentError, UserError
 from rths.seams import NumericalSubstructure
 from rths.sites.distributed.secure import security_report
 from rths.sites.loop.hybrid import HybridResult, Lockstep, run_hybrid
+from rths.sites.loop.scheduling import LoopScheduling, scheduling_plan
 
 __all__ = ["NumericalModel", "build_numerical", "load_ground_motion", "serve_numerical"]
 
@@ -55,9 +56,9 @@ def load_ground_motion(defn: TestDefinition) -> np.ndarray:
     name = defn.record.name
     spec = name if name.lower() in {"elcentro", "el-centro", "elcentro1940"} else str(defn.path(name))
     record = load_record(spec, units=defn.record.units).scaled(defn.record.scale)
-    ag = record.resampled(defn.test.rate_hz).accel
+    ag = record.resampled(defn.rate_hz).accel
     if defn.test.duration_s is not None:
-        ag = ag[: max(2, int(round(defn.test.duration_s * defn.test.rate_hz)))]
+        ag = ag[: max(2, int(round(defn.test.duration_s * defn.rate_hz)))]
     return ag
 
 
@@ -78,8 +79,33 @@ def integrator_spec(defn: TestDefinition, M, C, K) -> tuple[str, dict]:
     return name, params
 
 
-def build_numerical(defn: TestDefinition) -> NumericalModel:
-    """The numerical substructure a test definition describes (``UserError`` if it cannot be built)."""
+def k_exp(defn: TestDefinition, model_data: dict | None) -> tuple[float, str]:
+    """The stiffness that carries the measured force across a numerical step (operator splitting,
+    ``structure.k_exp``), and why.
+
+    ``auto``: the specimen stiffness the experimental site identified (its model's ``specimen``
+    ``k``, sent with the start); without one the force is held over the step.  Held, the force
+    acts half a step late on average, negative damping that grows with the step (the benchmark's
+    case 1: J4 2.2 % at 1024 Hz, 9.4 % at 256 Hz); carried by the specimen's stiffness,
+    ``r(t) ~ r_k + k_exp (x(t) - x_k)`` (Nakashima et al. 1990), 0.28 and 0.30 %.
+    """
+    st = defn.structure
+    if st.kind != "vrths":
+        return 0.0, f"structure.kind = {st.kind!r}: its own integration (the force held over the step)"
+    if st.k_exp != "auto":
+        return float(st.k_exp), f"structure.k_exp = {float(st.k_exp):g} N/m as the test sets it"
+    k = ((model_data or {}).get("specimen") or {}).get("k")
+    if k is None or not k > 0:
+        return 0.0, "no identified specimen stiffness: the measured force is held over each step"
+    return float(k), f"the identified specimen stiffness {float(k):.4g} N/m carries the force across each step"
+
+
+def build_numerical(defn: TestDefinition, k_exp: float = 0.0) -> NumericalModel:
+    """The numerical substructure a test definition describes (``UserError`` if it cannot be built).
+
+    ``k_exp``: the experimental substructure's stiffness at the interface (N/m) for the
+    integrator's operator splitting (:func:`k_exp`); 0 holds the measured force over each step.
+    """
     from rths.structures.benchmark import reference_response, vrths_case
     from rths.structures.integrators import make_integrator
     from rths.structures.substructure import IntegratedSubstructure
@@ -103,11 +129,13 @@ def build_numerical(defn: TestDefinition) -> NumericalModel:
     part = bc.partition
     num = part.numerical
     name, params = integrator_spec(defn, num.M, num.C, num.K)
+    if k_exp:
+        params = {**params, "K_exp": part.Gamma @ (float(k_exp) * part.Gamma.T)}
     integ = make_integrator(name, num.M, num.C, num.K, dt, **params)
     load = np.outer(ag, -part.reference.M @ bc.iota)
     x_ref = reference_response(bc, defn.plant(), ag, dt)
     return NumericalModel(IntegratedSubstructure(integ, load, part.Gamma), x_ref,
-                          f"vRTHS case {st.case}, {name} at {defn.test.rate_hz:g} Hz, {ag.size} steps")
+                          f"vRTHS case {st.case}, {name} at {defn.rate_hz:g} Hz, {ag.size} steps")
 
 
 def check_numerical(defn: TestDefinition) -> tuple[NumericalModel | None, list[str]]:
@@ -313,6 +341,9 @@ def probe_link(session, test_id: str, count: int, spacing: float = 0.005, *, bud
 def _run(defn, model: NumericalModel, session, watch, commands: _Commands, say, recorder, start: dict) -> int:
     from rths.sites.distributed.shadow import Aborted, ShadowSite
 
+    splitting, why_split = k_exp(defn, start.get("model"))
+    if splitting:   # the integrator built again with the lab's specimen stiffness
+        model = build_numerical(defn, splitting)
     sub = model.substructure
     policy = start.get("policy", {}).get("name", "lockstep")
     shadow = ShadowSite(session, defn.test.name, sub.n_actuators, watch=watch,
@@ -331,9 +362,12 @@ def _run(defn, model: NumericalModel, session, watch, commands: _Commands, say, 
 
     t0 = time.monotonic()
     missing = 0
+    scheduling = LoopScheduling("numerical", scheduling_plan(defn.scheduling, "numerical", defn.realtime),
+                                helper_tids=(recorder.thread_id,) if recorder is not None else ())
     try:
-        run = run_hybrid(sub, site, clock, progress=progress, abort=commands.abort,
-                         on_step=_recorder_hook(recorder, model, defn.dt, commands) if recorder else None)
+        with scheduling:   # the session and the recorder are open: their threads stay at normal priority
+            run = run_hybrid(sub, site, clock, progress=progress, abort=commands.abort,
+                             on_step=_recorder_hook(recorder, model, defn.dt, commands) if recorder else None)
         state = "void" if run.void else "completed"
         reason = run.void_reason
         if site is not shadow:   # the measurements came a round trip after their predictions
@@ -348,7 +382,8 @@ def _run(defn, model: NumericalModel, session, watch, commands: _Commands, say, 
     finally:
         shadow.close()
     wall = time.monotonic() - t0
-    body: dict = {"state": "finished", "outcome": state, "reason": reason, "wall_s": wall}
+    body: dict = {"state": "finished", "outcome": state, "reason": reason, "wall_s": wall,
+                  "realtime": scheduling.grant.as_dict(), "k_exp": {"N_per_m": splitting, "why": why_split}}
     if run is not None:
         if run.void and run.void_reason and run.void_reason.startswith("aborted"):
             body["outcome"], body["reason"] = "aborted", commands.abort_reason or run.void_reason

@@ -28,17 +28,23 @@ _WATCHES: list = []
 
 
 def session_extra(defn, site: str) -> dict | None:
-    """The configuration fragment of ``site`` for this test (None without ``[security]``)."""
+    """The configuration fragment of ``site`` for this test: its credentials (``[security]``)
+    and the transport (``[realtime] zenoh_lowlatency``: zenoh's low-latency unicast transport,
+    which every peer of the test must run, with QoS off); None when there is neither."""
+    extra: dict = {}
+    if defn.scheduling.zenoh_lowlatency:
+        # as paths: merged with the security configuration's own transport/link keys, not over them
+        extra.update({"transport/unicast/lowlatency": True, "transport/unicast/qos/enabled": False})
     certs = defn.path(defn.security.certs)
     if certs is None:
-        return None
+        return extra or None
     from rths.bus.security import security_config
 
     site_dir = Path(certs) / site
     if not site_dir.is_dir():
         raise UserError(f"security.certs: no directory {site_dir} for the {site} site; run "
                         f"`rths certs --test {defn.test.name} --out {certs}` (or copy {site}/ from the issuer)")
-    return security_config(site_dir, defn.test.name, site=site)
+    return {**security_config(site_dir, defn.test.name, site=site), **extra}
 
 
 def tls_endpoints(endpoints: list[str]) -> list[str]:
@@ -51,7 +57,7 @@ def site_session(defn, site: str, listen: list[str], connect: list[str], **kw):
     from rths.bus.zenoh import open_session
 
     extra = session_extra(defn, site)
-    if extra is not None:
+    if defn.security.certs:
         plain = [ep for ep in list(listen) + list(connect) if not ep.startswith(("tls/", "quic/"))]
         if plain:
             raise UserError(f"security.certs is set but the {site} site has plain endpoints {', '.join(plain)}: "

@@ -57,7 +57,8 @@ class ShadowSite:
         self._pub = session.declare_publisher(key(test_id, "numerical", "trial"),
                                               congestion_control=zenoh.CongestionControl.BLOCK,
                                               priority=zenoh.Priority.REAL_TIME, express=True)
-        self._daq = Inbox(session, key(test_id, "experimental", "daq"))
+        # the loop thread itself waits in the handler: zenoh's receiving thread wakes it directly
+        self._daq = Inbox(session, key(test_id, "experimental", "daq"), recv=True)
         self._watch = watch
         self.link_timeout = float(link_timeout)
         self.abort = abort or threading.Event()

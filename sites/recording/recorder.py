@@ -324,6 +324,11 @@ class Recorder:
     # -- the loop's side: append and return -----------------------------------------------------
     # The hot methods are written out (no helper calls): each costs well under a microsecond.
     @property
+    def thread_id(self) -> int | None:
+        """The OS id of the thread that takes the queue (its scheduling can be set: ``chrt -p``)."""
+        return self._thread.native_id
+
+    @property
     def alive(self) -> bool:
         """The writer thread still runs (False once it died or the recorder was closed)."""
         return self._thread.is_alive()

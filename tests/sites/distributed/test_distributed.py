@@ -196,3 +196,63 @@ def test_bad_test_definitions_are_one_line_and_exit_2(tmp_path, rths_user_error)
     assert "not valid TOML" in rths_user_error("run", str(bad))
     assert "no such test definition" in rths_user_error("run", str(tmp_path / "missing.toml"))
     assert "directory" in rths_user_error("run", "--json", str(tmp_path), "--check")
+
+
+MULTIRATE = """
+[test]
+name = "{name}"
+mode = "{mode}"
+duration_s = 3
+
+[structure]
+k_exp = 1.19e6
+
+[controller]
+name = "pi-lead"
+
+[experimental]
+setup = "emulated"
+
+[link]
+probes = 30
+"""
+
+
+def test_multi_rate_lockstep_over_zenoh_equals_the_in_process_run(tmp_path):
+    """The default rates (the numerical site at 256 Hz, the lab at 1024 Hz with its MultiRate
+    site) and operator splitting: across the sites in lockstep, the criteria of the same test in
+    one process, to round-off."""
+    path = tmp_path / "mr.toml"
+    path.write_text(MULTIRATE.format(name="mr", mode="lockstep"))
+    code, summary = _summary(tmp_path, [path])
+    assert code == 0 and summary["state"] == "completed", summary["reason"]
+    assert summary["rates"]["numerical_hz"] == 256 and summary["rates"]["actuator_hz"] == 1024
+    assert summary["loop"]["steps"] == 3 * 256 and summary["k_exp"]["N_per_m"] == 1.19e6
+    _, local = run_in_process(load_test(path))
+    for k, v in local.items():
+        if isinstance(v, float):
+            assert summary["criteria"][k] == pytest.approx(v, rel=1e-9, abs=1e-12), k
+    track = summary["tracking"]   # the lab's own record, at its rate
+    assert track["tracking_rate_hz"] == 1024 and 0 < track["J2"] < 20
+    assert summary["timing"] is None and summary["realtime"]["numerical"]["policy"] == "SCHED_OTHER"
+
+
+def test_multi_rate_real_time_says_its_rates_its_timing_and_its_scheduling(tmp_path, capsys):
+    """The default real-time test: the lab's clock at 1024 Hz never waits for the network and
+    the numerical site steps at 256 Hz; the run says both rates and why, whether its real time
+    held (a verdict from its figures, whatever this machine's load makes of them), and what
+    scheduling each site's loop got."""
+    path = tmp_path / "mrrt.toml"
+    path.write_text(MULTIRATE.format(name="mrrt", mode="realtime"))
+    code, summary = _summary(tmp_path, [path])
+    assert code == 0 and summary["state"] == "completed", summary["reason"]
+    out = capsys.readouterr().out
+    assert "real time " + summary["timing"]["verdict"].upper() in out and "rates: numerical site 256 Hz, lab 1024 Hz" in out
+    assert summary["loop"]["policy"] == "realtime" and summary["loop"]["steps"] == 3 * 256
+    timing = summary["timing"]
+    assert timing["verdict"] in ("held", "degraded", "lost") and timing["missed_percent"] >= 0
+    assert summary["tracking"]["tracking_rate_hz"] == 1024
+    assert {"numerical", "experimental"} <= set(summary["realtime"])
+    for grant in summary["realtime"].values():
+        assert grant["policy"] in ("SCHED_FIFO", "SCHED_OTHER") and grant["why"]
+    assert (Path(summary["run_dir"]) / "timing.png").is_file()

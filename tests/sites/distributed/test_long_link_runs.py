@@ -111,10 +111,10 @@ probes = 50
 
 
 def test_a_multi_rate_lab_that_stops_between_targets_tells_the_numerical_site(tmp_path):
-    """Continuous testing at two actuator periods per step: a lab that stops between two targets
-    (here its stroke interlock, 0.3 mm against El Centro's motion) sends the step the numerical
-    site awaits with its reason.  It used to stop silently, and the numerical site waited out the
-    link timeout and reported a silent link."""
+    """Multi-rate real time at two actuator periods per step: a lab that stops between two
+    targets (here its stroke interlock, 0.3 mm against El Centro's motion) sends the step the
+    numerical site awaits with its reason.  It used to stop silently, and the numerical site
+    waited out the link timeout and reported a silent link."""
     import time
 
     path = tmp_path / "mr.toml"
@@ -124,7 +124,7 @@ def test_a_multi_rate_lab_that_stops_between_targets_tells_the_numerical_site(tm
     code = main(["run", str(path), "--runs-dir", str(tmp_path / "runs"), "--json", str(out), "--quiet"])
     summary = json.loads(out.read_text())
     assert code == 1 and summary["state"] in ("aborted", "void"), summary
-    assert summary["loop"]["policy"] == "continuous"
+    assert summary["loop"]["policy"] == "realtime"
     reason = summary["reason"]   # the target interlock's, or the actuator's own stroke limit's
     assert "silent" not in reason and ("limit 0.0003 m" in reason or "limit 0.3 mm" in reason), reason
     assert time.monotonic() - t0 < 30

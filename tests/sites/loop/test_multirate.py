@@ -1,6 +1,11 @@
-"""The multi-rate loop against the single-rate lockstep loop: identical at ratio 1, and at higher
-ratios equal to the lockstep loop with the extra delay that holding the force over the longer
-step adds ((ratio - 1) / 2 actuator periods)."""
+"""``MultiRate`` behind the one hybrid loop: identical to the single-rate loop at ratio 1, the
+physics of the held force at higher ratios, and the soak's late targets without a kink.
+
+Oracles: the single-rate lockstep loop (bit for bit at ratio 1); the same loop with the target
+delayed by whole periods (a ratio ``r`` holds the measured force over ``r`` periods instead of
+one: ``(r - 1) / 2`` periods more delay, so ``r = 3`` and ``r = 5`` equal one and two periods);
+and the on-time run of the same test (what a late-target run must come back to).
+"""
 
 from collections import deque
 
@@ -9,17 +14,20 @@ import pytest
 
 from rths.analysis.criteria import evaluate
 from rths.controllers import make_controller
+from rths.controllers.base import design_controller
 from rths.emulator import BENCHMARK_PARAMS
+from rths.emulator.limits import Limits
 from rths.emulator.setup import benchmark_setup
+from rths.experiments.vrths import identify_nominal
+from rths.seams import NO_DEADLINE
 from rths.sites.loop.hybrid import run_hybrid
 from rths.sites.loop.local import LocalSite
-from rths.sites.loop.multirate import run_multirate
+from rths.sites.loop.multirate import MultiRate
 from rths.structures.benchmark import reference_response, vrths_case
 from rths.structures.ground_motion import elcentro
 from rths.structures.integrators import make_integrator
 from rths.structures.substructure import IntegratedSubstructure
 
-FAST = 4096.0
 CASE = vrths_case(1)
 
 
@@ -40,84 +48,151 @@ class DelayedTarget:
         return self.ctrl.step(self.q.popleft(), xm, fm)
 
 
-def _numerical(ratio, seconds, integrator="rk4"):
-    h = ratio / FAST
-    ag = elcentro().scaled(0.4).resampled(FAST / ratio).accel[: int(seconds * FAST / ratio)]
+def _numerical(rate, seconds, integrator="rk4"):
+    ag = elcentro().scaled(0.4).resampled(rate).accel[: int(seconds * rate)]
     load = np.outer(ag, -CASE.reference.M @ CASE.iota)
     num = CASE.numerical
-    return IntegratedSubstructure(make_integrator(integrator, num.M, num.C, num.K, h), load, CASE.Gamma), ag
-
-
-def _lockstep(ctrl, seconds, delay=0, seed=0):
-    num, ag = _numerical(1, seconds)
-    run = run_hybrid(num, LocalSite(DelayedTarget(ctrl, delay) if delay else ctrl, benchmark_setup(dt=1 / FAST, seed=seed)))
-    return run, ag
+    return IntegratedSubstructure(make_integrator(integrator, num.M, num.C, num.K, 1 / rate), load, CASE.Gamma), ag
 
 
 @pytest.mark.parametrize("name", ["pi-lead", "linear-acceleration"])
-def test_ratio_one_is_the_lockstep_loop_bit_for_bit(name):
+def test_ratio_one_is_the_single_rate_loop_bit_for_bit(name):
     """Same command, measurement, force and response arrays; linear-acceleration checks that the
-    trial velocity and acceleration reach the controller as in the lockstep loop."""
-    ctrl = make_controller(name, 1 / FAST)
-    ref, _ = _lockstep(ctrl, 5.0, seed=7)
-    num, _ = _numerical(1, 5.0)
-    mr = run_multirate(num, benchmark_setup(dt=1 / FAST, seed=7), ctrl, 1)
-    assert not mr.void and mr.ticks == ref.steps == mr.steps
-    for key in ("xd", "xm", "fm", "u", "x_hybrid", "sensor_error"):
-        np.testing.assert_array_equal(getattr(mr, key), getattr(ref, key), err_msg=key)
-    assert mr.extrapolated_ticks == mr.held_ticks == 0 and mr.slowdown == 1.0
+    trial velocity and acceleration reach the controller as in the single-rate loop."""
+    fast = 4096.0
+    ctrl = make_controller(name, 1 / fast)
+    num, _ = _numerical(fast, 5.0)
+    ref = run_hybrid(num, LocalSite(ctrl, benchmark_setup(dt=1 / fast, seed=7)))
+    num, _ = _numerical(fast, 5.0)
+    mr = MultiRate(LocalSite(ctrl, benchmark_setup(dt=1 / fast, seed=7)), 1, 1 / fast)
+    mr.prepare(num.n_steps)
+    run = run_hybrid(num, mr)
+    assert not run.void and run.steps == ref.steps
+    for key in ("xd", "xm", "fm", "u", "x_hybrid", "true_x"):
+        np.testing.assert_array_equal(getattr(run, key), getattr(ref, key), err_msg=key)
+    g = mr.generators[0]
+    assert g.late_steps == g.extrapolated == g.held == 0 and g.blends == 0
 
 
 @pytest.mark.slow
 def test_higher_ratios_add_the_delay_of_the_held_force():
     """Ratio r holds the measured force over r periods instead of one: (r - 1) / 2 periods more
     delay in the loop, which is negative damping on the first mode.  At r = 3 and 5 the response
-    criteria equal those of the lockstep loop with 1 and 2 periods of extra delay (within 0.1
-    points), the tracking criterion J2 (a local, fast-rate matter) stays that of the single-rate
-    run, and at r = 2 and 4 J4 lies on the same line (about 2 points per period of delay for
-    case 1 with pi-lead)."""
-    seconds = 20.0
-    ctrl = make_controller("pi-lead", 1 / FAST)
+    criteria equal those of the single-rate loop with 1 and 2 periods of extra delay (within 0.05
+    points), while the tracking at the actuator's rate stays that of the single-rate run (the
+    generated command is C2 and exact at the targets)."""
+    fast, seconds = 4096.0, 20.0
+    ctrl = make_controller("pi-lead", 1 / fast)
     crit = {}
     for d in (0, 1, 2):
-        run, ag = _lockstep(ctrl, seconds, delay=d)
-        xr = reference_response(CASE, BENCHMARK_PARAMS, ag, 1 / FAST)
-        crit[("lockstep", d)] = evaluate(1 / FAST, run.xd, run.xm, run.x_hybrid, xr)
-    for r in (2, 3, 4, 5):
-        num, ag = _numerical(r, seconds)
-        mr = run_multirate(num, benchmark_setup(dt=1 / FAST, seed=0), ctrl, r)
-        assert not mr.void
-        crit[("multirate", r)] = mr.criteria(reference_response(CASE, BENCHMARK_PARAMS, ag, r / FAST))
-    base = crit[("lockstep", 0)]
-    slope = crit[("lockstep", 1)]["J4"] - base["J4"]
-    assert slope > 1.0  # one period of delay costs points of J4: the comparison can fail
+        num, ag = _numerical(fast, seconds)
+        run = run_hybrid(num, LocalSite(DelayedTarget(ctrl, d) if d else ctrl, benchmark_setup(dt=1 / fast, seed=0)))
+        xr = reference_response(CASE, BENCHMARK_PARAMS, ag, 1 / fast)
+        crit[("lockstep", d)] = evaluate(1 / fast, run.xd, run.xm, run.x_hybrid, xr)
+    assert crit[("lockstep", 1)]["J4"] - crit[("lockstep", 0)]["J4"] > 1.0   # the comparison can fail
     for r, d in ((3, 1), (5, 2)):
+        num, ag = _numerical(fast / r, seconds)
+        mr = MultiRate(LocalSite(ctrl, benchmark_setup(dt=1 / fast, seed=0)), r, 1 / fast)
+        mr.prepare(num.n_steps)
+        run = run_hybrid(num, mr)
+        assert not run.void
+        got = evaluate(r / fast, run.xd, run.xm, run.x_hybrid, reference_response(CASE, BENCHMARK_PARAMS, ag, r / fast))
         for key in ("J4", "J5", "J6", "J7", "J8", "J9"):
-            assert crit[("multirate", r)][key] == pytest.approx(crit[("lockstep", d)][key], abs=0.1), (r, key)
-    for r in (2, 3, 4, 5):
-        assert crit[("multirate", r)]["J2"] == pytest.approx(base["J2"], abs=0.05)
-        assert crit[("multirate", r)]["J4"] - base["J4"] == pytest.approx((r - 1) / 2 * slope, abs=0.25)
+            assert got[key] == pytest.approx(crit[("lockstep", d)][key], abs=0.05), (r, key)
+        assert mr.tracking_criteria()["J2"] == pytest.approx(crit[("lockstep", 0)]["J2"], abs=0.05)
 
 
-def test_late_targets_hold_the_actuator_and_slow_the_test():
-    """Targets arriving after the extrapolation limit: the generator holds, the run completes
-    at a measured slowdown, and the command never jumps."""
-    ratio, delay, seconds = 4, 6, 3.0
-    num, ag = _numerical(ratio, seconds)
-    ctrl = make_controller("pi-lead", 1 / FAST)
-    mr = run_multirate(num, benchmark_setup(dt=1 / FAST, seed=0, noise=False), ctrl, ratio,
-                       extrapolation_limit=0.5, target_delay_ticks=delay)
-    assert not mr.void and mr.steps == num.n_steps
-    # each step: 2 periods extrapolating, 4 holding (arrival with the 7th), 2 correcting
-    assert mr.held_ticks == (num.n_steps - 1) * (delay - 2)
-    assert mr.slowdown == pytest.approx((delay + ratio - 2) / ratio, rel=1e-3)
-    v_max = np.max(np.abs(np.diff(mr.targets))) / ratio  # the targets' pace per period
-    assert np.max(np.abs(np.diff(mr.xd))) < 3 * v_max
+class LateLink:
+    """The numerical site's trials reach a multi-rate lab on a schedule (as over a link): trial
+    ``k`` is handed to the lab at actuator period ``arrival(k)`` (the lab's ``source``)."""
+
+    def __init__(self, lab: MultiRate, arrival) -> None:
+        self.lab, self.arrival = lab, arrival
+        self.n_actuators = lab.n_actuators
+        lab.attach(None, source=self.release)
+        self.pending: dict[int, tuple] = {}
+
+    def release(self) -> None:
+        j = self.lab.tick
+        for k in [k for k in self.pending if self.arrival(k) <= j]:
+            self.lab.set_trial(k, *self.pending.pop(k))
+
+    def reset(self, period=0.0):
+        self.lab.reset(period)
+        self.pending.clear()
+
+    def set_trial(self, k, xd, vd=None, ad=None, aux=None):
+        if k == 0:
+            self.lab.set_trial(0, xd, vd, ad)
+        else:
+            self.pending[k] = (xd, vd, ad)
+
+    def get_daq(self, k, deadline=NO_DEADLINE):
+        return self.lab.get_daq(k)
+
+    def __getattr__(self, name):   # void, command, truth, late, latency: the lab's
+        return getattr(self.lab, name)
 
 
-def test_rates_must_match():
-    num, _ = _numerical(4, 1.0)
-    with pytest.raises(ValueError, match="ratio x the setup's period"):
-        run_multirate(num, benchmark_setup(dt=1 / FAST), make_controller("none", 1 / FAST), 2)
-    with pytest.raises(ValueError, match="ratio"):
-        run_multirate(num, benchmark_setup(dt=1 / FAST), make_controller("none", 1 / FAST), 0)
+def _soak_arrivals(n_steps, ratio, dt, seed=5):
+    """The soak's pattern: a trial normally arrives a period after the measurement it answers;
+    one in ten a step or two later; link spikes of 20 ms (the soak's spike:link) every 2 s, and
+    one of 60 ms, during which nothing arrives."""
+    rng = np.random.default_rng(seed)
+    normal = (np.arange(n_steps + 1) - 1) * ratio + 1
+    late = rng.random(n_steps + 1) < 0.1
+    arrive = normal + late * rng.integers(ratio, 2 * ratio + 1, n_steps + 1)
+    spikes = [(s, 0.02) for s in np.arange(1.0, n_steps * ratio * dt, 2.0)] + [(4.5, 0.06)]
+    for start, length in spikes:
+        a, b = int(start / dt), int((start + length) / dt)
+        arrive = np.where((arrive >= a) & (arrive < b), b, arrive)
+    return lambda k: int(arrive[k])
+
+
+def test_the_multi_rate_lab_rides_the_soak_s_late_targets_without_a_kink():
+    """The lab (model-based-fffb on the benchmark plant, 1024 Hz, numerical site at 256 Hz)
+    through the soak's late-target pattern: the run completes within the plant's limits, the
+    command's jerk stays within the generator's bound (where the old predictor-corrector's hold
+    stopped the command's velocity in one period and the feedforward turned it into an 88.7 mm
+    spike), and the feedforward's command follows the on-time run's, but for the holds."""
+    fast, ratio, seconds = 1024.0, 4, 8.0
+    dt = 1 / fast
+    ctrl = design_controller("model-based-fffb", dt, identify=identify_nominal)
+    runs = {}
+    for late in (False, True):
+        num, _ = _numerical(fast / ratio, seconds)
+        setup = benchmark_setup(dt=dt, seed=0, limits=Limits(7e-3, 0.3, 8900.0))
+        lab = MultiRate(LocalSite(ctrl, setup), ratio, dt)
+        lab.prepare(num.n_steps)
+        site = LateLink(lab, _soak_arrivals(num.n_steps, ratio, dt)) if late else lab
+        run = run_hybrid(num, site)
+        assert not run.void, run.void_reason
+        runs[late] = (lab, run, lab.tracking())
+    lab, run, fast_rec = runs[True]
+    g = lab.generators[0]
+    assert g.late_steps > 50 and g.held > 0 and g.monitor.late_episodes >= 4
+    xd = fast_rec["xd"]
+    jerk = np.diff(xd, 3) / dt ** 3
+    assert np.max(np.abs(jerk)) < 2 * g.j_lim
+    # away from the holds the lab's command (the feedforward and feedback's) is the on-time run's
+    on_time = runs[False][2]["xd"]
+    t = np.arange(xd.size) * dt
+    calm = (t > 0.5) & (t < 0.95)
+    assert np.max(np.abs(xd[calm] - on_time[calm])) < 2e-5
+    # and the actuator follows the braking and rejoining command: its worst error a tenth of a mm
+    assert np.max(np.abs(fast_rec["x_true"] - xd)) < 2e-4
+    assert abs(lab.tracking_criteria()["J2_true"] - runs[False][0].tracking_criteria()["J2_true"]) < 0.5
+
+
+def test_a_lab_whose_targets_stop_aborts_after_the_hold_with_the_reason():
+    """Trials stop after step 20: the lab extrapolates, brakes to rest, holds, then stops the
+    run with the late-data reason (the numerical loop sees the site void)."""
+    fast, ratio = 1024.0, 4
+    dt = 1 / fast
+    num, _ = _numerical(fast / ratio, 3.0)
+    lab = MultiRate(LocalSite(make_controller("pi-lead", dt), benchmark_setup(dt=dt, seed=0)), ratio, dt,
+                    extrapolate_s=0.01, hold_s=0.05)
+    lab.prepare(num.n_steps)
+    run = run_hybrid(num, LateLink(lab, lambda k: (k - 1) * ratio + 1 if k <= 20 else 10 ** 9))
+    assert run.void and "no trial from the numerical site for" in run.void_reason
+    assert run.steps == pytest.approx(21 + 0.06 / (ratio * dt), abs=2)
