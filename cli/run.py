@@ -436,8 +436,6 @@ def run(args) -> int:
         from rths.cli.common import check_bus
 
         check_bus(defn.experimental.bus, "experimental.bus")
-    if not args.quiet and not args.check:
-        print(f"rths run: rates: {defn.rates.text()}", file=sys.stderr, flush=True)
     injections = [parse_injection(text) for text in args.inject or []]
     if args.live and args.live_port:
         _check_port_free(args.live_port)
@@ -464,6 +462,8 @@ def run(args) -> int:
         _check_injection(injection, defn, args.attach)
     if injections:
         _check_injection_times(injections, defn)
+    if not args.quiet:   # once everything is checked: the rates the sites will run at, and why
+        print(f"rths run: rates: {defn.rates.text()}", file=sys.stderr, flush=True)
     from rths.sites.distributed.secure import merge_security, session_extra
 
     extra = session_extra(defn, "coordinator")

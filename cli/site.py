@@ -16,6 +16,7 @@ import argparse
 import logging
 import signal
 import sys
+from pathlib import Path
 
 from rths.cli.common import positive
 from rths.errors import UserError
