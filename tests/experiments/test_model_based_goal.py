@@ -13,7 +13,7 @@ The full campaign (three records, four cases, 20 perturbed plants, every control
 import numpy as np
 import pytest
 
-pytestmark = pytest.mark.slow  # 10 benchmark runs of 41 s and one identification
+pytestmark = pytest.mark.slow  # two batches of five 41 s benchmark runs and one identification
 
 DT = 1 / 4096
 
@@ -23,7 +23,8 @@ def campaign(shared_data):
     DATA = shared_data("vrths-benchmark", "elcentro.csv")
     from rths.controllers.base import design_controller
     from rths.emulator import BENCHMARK_PARAMS, perturbed_set
-    from rths.experiments.vrths import identify_nominal, run_case
+    from rths.experiments.vrths import identify_nominal
+    from rths.experiments.vrths_batch import BenchmarkRun, run_benchmark_batch
     from rths.structures.ground_motion import read_csv
 
     record = read_csv(DATA).scaled(0.4)
@@ -32,7 +33,9 @@ def campaign(shared_data):
     out = {}
     for label, options in (("adaptive", {}), ("fixed", {"adapt": False})):
         ctrl = design_controller("model-based-fffb", DT, model=model, options=options)
-        out[label] = [run_case(1, ctrl, record, params=p, seed=s).criteria for p, s in plants]
+        # one batched loop over the five plants: the same criteria as five runs of run_case
+        # (tests/sites/loop/test_batch.py), in a fraction of the time
+        out[label] = run_benchmark_batch([BenchmarkRun(1, record, p, s) for p, s in plants], ctrl).criteria
     return out
 
 

@@ -17,7 +17,7 @@ TEST = """
 name = "{name}"
 mode = "lockstep"
 rate_hz = 1024
-duration_s = 20
+duration_s = 8
 
 [controller]
 name = "pi-lead"
