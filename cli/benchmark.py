@@ -13,6 +13,7 @@ from rths.cli.common import (
     add_record_arguments,
     check_bus,
     check_output,
+    controller_name,
     load_scaled_record,
     nonnegative_int,
     parse_options,
@@ -26,7 +27,6 @@ TABLE_KEYS = ("J1", "J1_signed", "J2", "J2_true", "J2_floor", "J3", "J4", "J5", 
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from rths.controllers.base import available
     from rths.structures.integrators import INTEGRATORS
 
     p = sub.add_parser("benchmark", help="run a benchmark problem",
@@ -38,7 +38,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                     "2020) in lockstep: integrator, outer-loop controller, emulated transfer system with CSI, "
                     "J1-J9 as the benchmark's released code computes them. J1 in ms, J2-J9 in %%. Exit 1 if a "
                     "nominal run is void.")
-    v.add_argument("--controller", default="pi-lead", choices=sorted(available()), metavar="NAME",
+    v.add_argument("--controller", default="pi-lead", type=controller_name(), metavar="NAME",
                    help="controller (see `rths controllers`)")
     add_record_arguments(v)
     v.add_argument("--cases", default="1,2,3,4", help="comma-separated cases from 1..4")

@@ -15,7 +15,7 @@ import re
 import sys
 from pathlib import Path
 
-from rths.errors import UserError
+from rths.errors import UserError, did_you_mean
 
 __all__ = ["RATE_RANGE", "rate", "seed", "positive", "nonnegative", "port", "nonnegative_int", "check_output",
            "parse_pair", "parse_band", "parse_options", "add_record_arguments", "load_scaled_record", "show_progress",
@@ -88,6 +88,23 @@ def port(flag: str):
         if not 0 <= value <= 65535:
             raise argparse.ArgumentTypeError(f"{flag} must be 0 (any free port) to 65535, got {text}")
         return value
+    return parse
+
+
+def controller_name(flag: str = "--controller"):
+    """An argparse ``type`` for a controller's name, checked against the registry when the flag is
+    parsed (not when the parser is built: the registry imports every controller, and scipy.signal
+    with them, which every ``rths`` process would pay for at start)."""
+
+    def parse(text: str) -> str:
+        from rths.controllers.base import available
+
+        names = sorted(available())
+        if text not in names:
+            raise argparse.ArgumentTypeError(f"{flag} {text!r} is unknown{did_you_mean(text, names)}; "
+                                             f"choose one of: {', '.join(names)}")
+        return text
+
     return parse
 
 

@@ -19,6 +19,7 @@ from rths.cli.common import (
     FORMATTER,
     add_record_arguments,
     check_output,
+    controller_name,
     load_scaled_record,
     parse_band,
     positive,
@@ -31,14 +32,13 @@ from rths.errors import UserError
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from rths.controllers.base import available
 
     p = sub.add_parser(
         "track", help="tracking test of a controller on a predefined trajectory", formatter_class=FORMATTER,
         description="Run a predefined desired displacement through the emulated benchmark setup with "
                     "a controller (Phillips & Spencer 2011, sections 6.4-6.5); report NRMS/peak error, delay "
                     "and the x_m/x_d frequency response. Exit 1 if the run is void.")
-    p.add_argument("--controller", default="pi-lead", choices=sorted(available()), metavar="NAME",
+    p.add_argument("--controller", default="pi-lead", type=controller_name(), metavar="NAME",
                    help="controller (see `rths controllers`)")
     p.add_argument("--signal", default="sine", choices=["sine", "chirp", "blwn", "record"], help="trajectory")
     p.add_argument("--amplitude", type=positive("--amplitude", "m", upper=7e-3), default=1.0e-3,
