@@ -53,14 +53,17 @@ def _inject(tmp_path, scenario: str, at: float = 1.5):
     return proc, json.loads(out.read_text())
 
 
-def _check_recordings(summary: dict) -> None:
+def _check_recordings(summary: dict, cut_short: str | None = None) -> None:
+    """Every site's file read back; ``cut_short``: the site whose recorder was killed, whose file
+    holds only the chunks written before the kill (how many depends on the machine's speed)."""
     run_dir = Path(summary["run_dir"])
     for site in ("numerical", "experimental"):
         path = run_dir / f"{site}.mcap"
         if not path.exists():
             continue
         rec = read_site(path)              # a killed site's file: every complete chunk recovered
-        assert rec.stream("daq")["k"].size > 100, f"{site}: {rec.notes}"
+        k = rec.stream("daq")["k"]
+        assert k.size > (0 if site == cut_short else 100), f"{site}: {rec.notes}"
     for log in run_dir.glob("*.log"):
         assert "Traceback" not in log.read_text(), log
 
@@ -80,7 +83,7 @@ def test_an_injected_fault_is_detected_and_the_actuators_end_held(tmp_path, scen
     if scenario == "kill:numerical":   # it sent no report: the loop's figures are the lab's
         assert s["loop"]["steps"] > 0 and s["loop"]["steps_by"] == "experimental", s["loop"]
         assert f"steps {s['loop']['steps']} (as the experimental site ran them)" in proc.stdout
-    _check_recordings(s)
+    _check_recordings(s, cut_short="experimental" if scenario == "kill:recorder" else None)
 
 
 @pytest.mark.slow
