@@ -50,7 +50,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from rths.controllers.delay import positive_int
-from rths.sites.loop.timescale import EXTRAPOLATING, ON_TIME, LateDataMonitor
+from rths.sites.loop.timescale import EXTRAPOLATING, ON_TIME, LateDataMonitor, MonitoredTargets
 
 __all__ = ["CommandGenerator", "Quintic", "hermite_quintic", "brake_duration"]
 
@@ -123,7 +123,7 @@ def brake_duration(v: float, a: float, minimum: float, jerk_limit: float) -> flo
     return T
 
 
-class CommandGenerator:
+class CommandGenerator(MonitoredTargets):
     """The actuator command between numerical targets, C2 in time (see the module).
 
     Parameters
@@ -187,14 +187,6 @@ class CommandGenerator:
         self.late_steps = self.extrapolated = self.held = 0
         self.blends = 0
         self.command, self.velocity, self.acceleration = float(x0), 0.0, 0.0
-
-    @property
-    def aborted(self) -> bool:
-        return self.monitor.aborted
-
-    @property
-    def state(self) -> str:
-        return self.monitor.state
 
     @property
     def tick(self) -> int:

@@ -55,7 +55,7 @@ import numpy as np
 from rths.controllers.delay import lagrange_extrapolation, positive_int
 from rths.controllers.predictor_corrector import PredictorCorrector
 
-__all__ = ["JitterBuffer", "DelayEstimator", "SmithPredictor", "ModelPlant", "ModelLab", "LateEvent", "LateDataMonitor",
+__all__ = ["JitterBuffer", "DelayEstimator", "SmithPredictor", "ModelPlant", "ModelLab", "LateEvent", "LateDataMonitor", "MonitoredTargets",
            "RealTimeTargets", "ContinuousTimeAdvance", "ON_TIME", "EXTRAPOLATING", "HOLDING", "ABORTED"]
 
 ON_TIME, EXTRAPOLATING, HOLDING, ABORTED = "on-time", "extrapolating", "holding", "aborted"
@@ -431,7 +431,21 @@ class LateDataMonitor:
                 "periods": dict(self.periods)}
 
 
-class RealTimeTargets:
+class MonitoredTargets:
+    """A target stream whose late-data state is its :class:`LateDataMonitor`'s (``self.monitor``)."""
+
+    monitor: LateDataMonitor
+
+    @property
+    def aborted(self) -> bool:
+        return self.monitor.aborted
+
+    @property
+    def state(self) -> str:
+        return self.monitor.state
+
+
+class RealTimeTargets(MonitoredTargets):
     """The experimental site's target stream in a real-time policy, one call per period.
 
     ``step(new)`` takes the target the link delivered for this period, ``(k, x_d)`` or
@@ -500,14 +514,6 @@ class RealTimeTargets:
         self._holding = False
         self._newest_stepped = 0   # the newest target when the last step ran
         self._command_before = self.command
-
-    @property
-    def aborted(self) -> bool:
-        return self.monitor.aborted
-
-    @property
-    def state(self) -> str:
-        return self.monitor.state
 
     def step(self, new=None) -> float:
         """One period with the released target ``(k, x_d[, v_d, a_d])`` or None; return the command."""
