@@ -55,8 +55,8 @@ import numpy as np
 from rths.controllers.delay import lagrange_extrapolation, positive_int
 from rths.controllers.predictor_corrector import PredictorCorrector
 
-__all__ = ["JitterBuffer", "DelayEstimator", "SmithPredictor", "ModelPlant", "ModelLab", "LateEvent", "LateDataMonitor", "MonitoredTargets",
-           "RealTimeTargets", "ContinuousTimeAdvance", "ON_TIME", "EXTRAPOLATING", "HOLDING", "ABORTED"]
+__all__ = ["JitterBuffer", "DelayEstimator", "SmithPredictor", "ModelPlant", "ModelLab", "LateEvent", "LateDataMonitor",
+           "MonitoredTargets", "RealTimeTargets", "ContinuousTimeAdvance", "ON_TIME", "EXTRAPOLATING", "HOLDING", "ABORTED"]
 
 ON_TIME, EXTRAPOLATING, HOLDING, ABORTED = "on-time", "extrapolating", "holding", "aborted"
 
