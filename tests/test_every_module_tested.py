@@ -33,9 +33,6 @@ PENDING: set[str] = {
     "rths.cli.analyze",
     "rths.config.campaign",
     "rths.config.schema",
-    "rths.controllers.extrapolation",
-    "rths.controllers.feedforward",
-    "rths.controllers.mcsmd",
     "rths.emulator.perturbation",
     "rths.emulator.plant_params",
     "rths.emulator.servo",
@@ -53,10 +50,6 @@ PENDING: set[str] = {
     "rths.sites.distributed.link_check",
     "rths.sites.distributed.predicted",
     "rths.sites.distributed.shadow",
-    "rths.structures.integrators.base",
-    "rths.structures.integrators.explicit",
-    "rths.structures.integrators.first_order",
-    "rths.structures.integrators.implicit",
     "rths.structures.validation",
 }
 #: ``main(["X", ...])`` or ``"rths", "X"``: a test runs the command X
