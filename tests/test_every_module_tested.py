@@ -40,7 +40,6 @@ PENDING: set[str] = {
     "rths.experiments.mr_damper.studies",
     "rths.experiments.multi_actuator_plots",
     "rths.experiments.shake_table_plots",
-    "rths.identification.rational_fit",
     "rths.sites.distributed.coordinator",
     "rths.sites.distributed.experimental",
     "rths.sites.distributed.link_check",

@@ -18,8 +18,8 @@ from rths.emulator.servo import ServoHydraulicActuator, ServoValve
 from rths.emulator.specimen import Specimen
 
 #: REFERENCE.md 1.1, the released code's values
-TABLE = dict(a1b0=2.1283e13, a2=4.2297e6, a3=3.3, b1=425.0, b2=9.9976e4, me=29.13, ke=1.19e6,
-             ce=114.2, gain=1.0261)
+TABLE = {"a1b0": 2.1283e13, "a2": 4.2297e6, "a3": 3.3, "b1": 425.0, "b2": 9.9976e4, "me": 29.13,
+         "ke": 1.19e6, "ce": 114.2, "gain": 1.0261}
 S = control.tf("s")
 
 
