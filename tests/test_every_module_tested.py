@@ -31,8 +31,6 @@ PENDING: set[str] = {
     "rths.analysis.recording_plots",
     "rths.bus.current_driver",
     "rths.cli.analyze",
-    "rths.config.campaign",
-    "rths.config.schema",
     "rths.experiments.benchmark_plots",
     "rths.experiments.mr_damper.definition",
     "rths.experiments.mr_damper.model",
@@ -45,7 +43,6 @@ PENDING: set[str] = {
     "rths.sites.distributed.link_check",
     "rths.sites.distributed.predicted",
     "rths.sites.distributed.shadow",
-    "rths.structures.validation",
 }
 #: ``main(["X", ...])`` or ``"rths", "X"``: a test runs the command X
 _RUNS_COMMAND = re.compile(r'(?:main\(\[|"rths",\s*)"([a-z][\w-]*)"(?!,\s*"--help")')
