@@ -32,8 +32,6 @@ PENDING: set[str] = {
     "rths.bus.current_driver",
     "rths.cli.analyze",
     "rths.experiments.benchmark_plots",
-    "rths.experiments.mr_damper.definition",
-    "rths.experiments.mr_damper.model",
     "rths.experiments.mr_damper.runs",
     "rths.experiments.mr_damper.studies",
     "rths.experiments.multi_actuator_plots",
