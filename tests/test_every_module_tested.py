@@ -27,11 +27,8 @@ EXEMPT = {
 #: modules still without a test, as the structure issue found them; each must still be untested
 #: (write its test, then drop it here): this list only shrinks
 PENDING: set[str] = {
-    "rths.analysis.plots",
-    "rths.analysis.recording_plots",
     "rths.bus.current_driver",
     "rths.cli.analyze",
-    "rths.experiments.benchmark_plots",
     "rths.experiments.mr_damper.runs",
     "rths.experiments.mr_damper.studies",
     "rths.experiments.multi_actuator_plots",
