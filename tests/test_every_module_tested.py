@@ -30,7 +30,6 @@ PENDING: set[str] = {
     "rths.experiments.mr_damper.runs",
     "rths.experiments.mr_damper.studies",
     "rths.experiments.multi_actuator_plots",
-    "rths.experiments.shake_table_plots",
     "rths.sites.distributed.coordinator",
     "rths.sites.distributed.experimental",
     "rths.sites.distributed.link_check",
