@@ -199,3 +199,51 @@ def _same_length(values, xd: np.ndarray, field: str) -> np.ndarray:
     if v.shape != xd.shape:
         raise ValueError(f"{field} must have the shape of xd {xd.shape}; got {v.shape}")
     return v
+
+
+#: the tracking criteria of one interface (one actuator); the others describe the whole structure
+INTERFACE_KEYS = ("J1", "J1_signed", "J2", "J3", "J2_true", "J2_floor", "peak_force_N")
+
+
+def combine_interfaces(per_interface: dict[str, dict]) -> dict:
+    """The criteria of a test with several interfaces (several labs) from each interface's.
+
+    Each interface's dict is what a one-interface test reports (J1-J9 and the rest, computed
+    with that interface's actuator).  The whole test keeps the same keys: J4-J9 describe the
+    structure's response, the same from every interface; the tracking criteria (J1, J2, J3,
+    J2_true, J2_floor, the peak force) are the worst interface's, J1_signed the one of largest
+    magnitude, so a test is as good as its worst-tracked interface.  A criterion unknown at
+    any interface (None: no truth behind a CAN wire) is unknown for the whole test.  ``void``
+    is any interface's.  The per-interface figures are under ``"interfaces"``:
+    ``{name: {J1, J1_signed, J2, J3, J2_true, J2_floor, peak_force_N}}``.
+    """
+    if not per_interface:
+        raise ValueError("combine_interfaces needs the criteria of at least one interface")
+    names = list(per_interface)
+    first = per_interface[names[0]]
+    out = {k: v for k, v in first.items() if k not in INTERFACE_KEYS}
+    for key in INTERFACE_KEYS:
+        values = [per_interface[n].get(key) for n in names]
+        if any(v is None for v in values) or not values:
+            out[key] = None
+        elif key == "J1_signed":
+            out[key] = max(values, key=abs)
+        else:
+            out[key] = max(values)
+    out["void"] = any(bool(per_interface[n].get("void")) for n in names)
+    out["interfaces"] = {n: {k: per_interface[n].get(k) for k in INTERFACE_KEYS} for n in names}
+    return out
+
+
+def with_floors(criteria: dict, floors: dict[str, float | None]) -> dict:
+    """``criteria`` of a multi-interface test with each interface's ``J2_floor`` filled in where it
+    was unknown (a lab behind a CAN wire computes its own floor from its measurement chain), and
+    the whole test's ``J2_floor`` the worst interface's once every one is known."""
+    interfaces = criteria.get("interfaces") or {}
+    for name, floor in floors.items():
+        if name in interfaces and interfaces[name].get("J2_floor") is None and floor is not None:
+            interfaces[name]["J2_floor"] = floor
+    values = [i.get("J2_floor") for i in interfaces.values()]
+    if values and all(v is not None for v in values):
+        criteria["J2_floor"] = max(values)
+    return criteria

@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 __all__ = ["SiteRecording", "Recording", "Merged", "read_recording", "read_site", "merge_sites",
-           "loop_arrays", "criteria_from_recording"]
+           "loop_arrays", "lab_sites", "criteria_from_recording"]
 
 
 @dataclass
@@ -353,15 +353,30 @@ def _pick_sites(rec: Recording, numerical: str | None, experimental: str | None)
     return numerical, experimental
 
 
+def lab_sites(rec: Recording) -> dict[str, tuple[str, int]]:
+    """The labs of a run with several experimental sites: ``{lab: (site, column)}`` from each
+    lab's ``rths.site`` metadata (its name and the numerical model's actuator column it drove),
+    in column order; empty for a run with one experimental site."""
+    out = []
+    for name, s in rec.sites.items():
+        meta = s.metadata.get("rths.site", {})
+        if meta.get("lab"):
+            out.append((int(meta.get("columns", "0").split(",")[0]), meta["lab"], name))
+    return {lab: (site, col) for col, lab, site in sorted(out)}
+
+
 def loop_arrays(rec: Recording, *, numerical: str | None = None, experimental: str | None = None,
-                actuator: int = 0) -> dict:
+                actuator: int = 0, daq_column: int | None = None) -> dict:
     """The hybrid loop's arrays over steps ``0..N-1`` as the live run saw them.
 
     Returns a dict with ``dt``, ``t``, ``xd``, ``xm``, ``fm``, ``x_hybrid``, ``x_reference``
     (or None), ``sensor_error`` and ``true_f`` (None when no truth was recorded), ``u`` (the
     command, when recorded), and ``sites`` (which site each came from).  ``xm[k]`` is the
-    measurement at ``t_k``: ``daq`` of step ``k - 1``, zero (rest) at ``k = 0``.
+    measurement at ``t_k``: ``daq`` of step ``k - 1``, zero (rest) at ``k = 0``.  ``actuator`` is
+    the numerical site's column, ``daq_column`` the experimental site's (default the same; a
+    lab of a multi-site run records its own actuator only: 0).
     """
+    daq_column = actuator if daq_column is None else daq_column
     num, exp = _pick_sites(rec, numerical, experimental)
     ns = rec.sites[num]
     trial = ns.stream("trial")
@@ -387,7 +402,7 @@ def loop_arrays(rec: Recording, *, numerical: str | None = None, experimental: s
         out[0] = 0.0
         kk = daq["k"]
         sel = (kk >= 0) & (kk < n - 1)
-        out[kk[sel] + 1] = daq[name][sel, actuator]
+        out[kk[sel] + 1] = daq[name][sel, daq_column]
         return out
 
     xm, fm = shifted("xm"), shifted("fm")
@@ -408,7 +423,7 @@ def loop_arrays(rec: Recording, *, numerical: str | None = None, experimental: s
         cmd = rec.sites[cmd_site].streams["command"]
         u = np.full(n, np.nan)
         sel = cmd["k"] < n
-        u[cmd["k"][sel]] = cmd["ctrl"][sel, actuator]
+        u[cmd["k"][sel]] = cmd["ctrl"][sel, daq_column if cmd_site == exp else actuator]
         out["u"] = u
     return out
 
@@ -421,17 +436,18 @@ def _outcome(rec: Recording) -> tuple[bool, str | None]:
     return False, None
 
 
-def _reported_floor(rec: Recording) -> float | None:
-    """``J2_floor`` the experimental site reported (its ideal actuator through its measurement chain)."""
-    for s in rec.sites.values():
+def _reported_floor(rec: Recording, site: str | None = None) -> float | None:
+    """``J2_floor`` the experimental site (or ``site``) reported (its ideal actuator through its
+    measurement chain)."""
+    for name, s in rec.sites.items():
         v = s.metadata.get("rths.report", {}).get("J2_floor")
-        if v:
+        if v and site in (None, name):
             return float(v)
     return None
 
 
 def criteria_from_recording(rec: Recording | str | Path, *, numerical: str | None = None,
-                            experimental: str | None = None, actuator: int = 0) -> dict:
+                            experimental: str | None = None, actuator: int = 0, _daq_column: int | None = None) -> dict:
     """Recompute the benchmark criteria of a run from its recording alone.
 
     Parameters
@@ -443,6 +459,10 @@ def criteria_from_recording(rec: Recording | str | Path, *, numerical: str | Non
     actuator : int
         Which actuator's tracking J1-J3 describe.
 
+    A run with several labs (each lab's file names its lab and column) gives each interface's
+    criteria and the whole test's (:func:`rths.analysis.criteria.combine_interfaces`), as the
+    live summary does.
+
     Returns
     -------
     dict
@@ -452,11 +472,16 @@ def criteria_from_recording(rec: Recording | str | Path, *, numerical: str | Non
         computes from the truth, ``peak_force_N`` and ``void`` (criteria None when void).  Without
         a recorded reference response (a tracking test) only J1-J3 (and ``J2_floor``).
     """
-    from rths.analysis.criteria import evaluate, nrms, peak_error, tracking_delay
+    from rths.analysis.criteria import combine_interfaces, evaluate, nrms, peak_error, tracking_delay
 
     if not isinstance(rec, Recording):
         rec = read_recording(rec)
-    a = loop_arrays(rec, numerical=numerical, experimental=experimental, actuator=actuator)
+    labs = lab_sites(rec) if experimental is None else {}
+    if labs:   # several labs: each interface's criteria, and the whole test's from them
+        return combine_interfaces({lab: criteria_from_recording(rec, numerical=numerical, experimental=site,
+                                                                actuator=col, _daq_column=0)
+                                   for lab, (site, col) in labs.items()})
+    a = loop_arrays(rec, numerical=numerical, experimental=experimental, actuator=actuator, daq_column=_daq_column)
     void, reason = _outcome(rec)
     structural = a["x_reference"] is not None
     if void:
@@ -485,7 +510,7 @@ def criteria_from_recording(rec: Recording | str | Path, *, numerical: str | Non
                     kwargs[name] = x_true
         crit = evaluate(a["dt"], a["xd"], a["xm"], a["x_hybrid"], a["x_reference"], **kwargs)
     if crit.get("J2_floor") is None:   # behind a CAN wire the lab computed the floor from its noise
-        floor = _reported_floor(rec)
+        floor = _reported_floor(rec, experimental if _daq_column is not None else None)
         if floor is not None:
             crit["J2_floor"] = floor
     f = a["true_f"] if a["true_f"] is not None else a["fm"]

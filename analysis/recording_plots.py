@@ -17,6 +17,12 @@ __all__ = ["plot_tracking_history", "plot_tracking_error", "plot_hysteresis", "p
            "plot_loop_timing", "plot_recording"]
 
 
+def _where(a: dict) -> str:
+    """The lab a figure is about, in a run with several (``experimental.<lab>``)."""
+    site = (a.get("sites") or {}).get("experimental", "")
+    return f", {site}" if "." in site else ""
+
+
 def plot_tracking_history(a: dict, path) -> Path:
     """Desired ``x_d`` and measured ``x_m`` displacement against time."""
     fig, ax = _figure(1, size=(9.0, 4.0))
@@ -24,7 +30,7 @@ def plot_tracking_history(a: dict, path) -> Path:
     ax[0, 0].plot(a["t"], 1e3 * a["xm"], lw=0.8, label="x_m (experimental site)")
     ax[0, 0].set_xlabel("time (s)")
     ax[0, 0].set_ylabel("displacement (mm)")
-    ax[0, 0].set_title("Tracking")
+    ax[0, 0].set_title("Tracking" + _where(a))
     ax[0, 0].legend(fontsize=8)
     ax[0, 0].grid(True, alpha=0.3)
     return save_figure(fig, path)
@@ -37,7 +43,7 @@ def plot_tracking_error(a: dict, path) -> Path:
     ax[0, 0].plot(a["t"], 1e3 * e, lw=0.6)
     ax[0, 0].set_xlabel("time (s)")
     ax[0, 0].set_ylabel("x_m - x_d (mm)")
-    ax[0, 0].set_title("Tracking error")
+    ax[0, 0].set_title("Tracking error" + _where(a))
     ax[0, 1].plot(1e3 * a["xd"], 1e3 * a["xm"], lw=0.5)
     lim = 1e3 * np.nanmax(np.abs(a["xd"])) if a["xd"].size else 1.0
     ax[0, 1].plot([-lim, lim], [-lim, lim], "k--", lw=0.6)
@@ -55,7 +61,7 @@ def plot_hysteresis(a: dict, path) -> Path:
     ax[0, 0].plot(1e3 * a["xm"], a["fm"] / 1e3, lw=0.5)
     ax[0, 0].set_xlabel("x_m (mm)")
     ax[0, 0].set_ylabel("f_m (kN)")
-    ax[0, 0].set_title("Force-displacement")
+    ax[0, 0].set_title("Force-displacement" + _where(a))
     ax[0, 0].grid(True, alpha=0.3)
     return save_figure(fig, path)
 
@@ -75,7 +81,7 @@ def plot_tracking_response(a: dict, path, band_hz=(0.1, 30.0)) -> Path:
         ax[0, 0].semilogx(part.f_hz, part.magnitude_db(), ".-", ms=3)
         ax[1, 0].semilogx(part.f_hz, part.phase_deg(), ".-", ms=3)
         ax[2, 0].semilogx(part.f_hz, part.coherence, ".-", ms=3)
-        ax[0, 0].set_title(f"Tracking x_m / x_d (equivalent delay {tau * 1e3:.2f} ms, coherence >= 0.5)")
+        ax[0, 0].set_title(f"Tracking x_m / x_d{_where(a)} (equivalent delay {tau * 1e3:.2f} ms, coherence >= 0.5)")
     except ValueError as exc:   # too short or no excitation: say so on the figure
         ax[0, 0].set_title(f"Tracking response not estimable: {exc}")
     ax[0, 0].axhline(0.0, color="k", lw=0.5)
@@ -125,17 +131,24 @@ def plot_loop_timing(timings: dict, dt: float, path, verdict: tuple[str, str] | 
 def plot_recording(rec, folder, **loop_kw) -> dict:
     """Every figure of a recorded run into ``folder``; returns name -> PNG path.
 
-    The loop timing figure is drawn when some site recorded a ``timing`` stream.
+    The loop timing figure is drawn when some site recorded a ``timing`` stream.  A run with
+    several labs gets the tracking figures of each interface (``tracking.<lab>.png``, ...).
     """
-    from rths.analysis.recording import loop_arrays
+    from rths.analysis.recording import lab_sites, loop_arrays
 
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    a = loop_arrays(rec, **loop_kw)
-    out = {"tracking": plot_tracking_history(a, folder / "tracking.png"),
-           "error": plot_tracking_error(a, folder / "error.png"),
-           "hysteresis": plot_hysteresis(a, folder / "hysteresis.png"),
-           "tracking_response": plot_tracking_response(a, folder / "tracking_response.png")}
+    labs = lab_sites(rec) if loop_kw.get("experimental") is None else {}
+    out = {}
+    # one set of figures per interface when the run had several labs (tracking.A.png, ...)
+    variants: dict[str | None, dict] = {lab: {"experimental": site, "actuator": col, "daq_column": 0}
+                                        for lab, (site, col) in labs.items()}
+    for lab, kw in (variants or {None: {}}).items():
+        a = loop_arrays(rec, **{**loop_kw, **kw})
+        tag = "" if lab is None else f".{lab}"
+        for name, plot in (("tracking", plot_tracking_history), ("error", plot_tracking_error),
+                           ("hysteresis", plot_hysteresis), ("tracking_response", plot_tracking_response)):
+            out[name + tag] = plot(a, folder / f"{name}{tag}.png")
     timings = {n: s.streams["timing"] for n, s in rec.sites.items() if "timing" in s.streams}
     if timings:
         reports = [s.metadata.get("rths.report", {}) for s in rec.sites.values()]

@@ -604,7 +604,8 @@ def recommend_policy(margin: DelayMargin, link: LinkStats, *, safety_s: float = 
              + (f" ({margin.freq_hz:.2f} Hz)" if margin.freq_hz else "")
              if margin.stable_at_zero and math.isfinite(crit) else
              "the partition is stable at any delay" if margin.stable_at_zero else
-             f"the loop is unstable even without the link (it lacks {-crit * 1e3:.1f} ms of phase)")
+             f"the loop is unstable even without the link (it lacks {-crit * 1e3:.1f} ms of phase)"
+             if math.isfinite(crit) else "the loop is unstable even without the link")
     link_txt = f"the link's round trip is p50 {link.p50_s * 1e3:.1f} ms, p99 {rtt99 * 1e3:.1f} ms"
     alternatives = []
     if "continuous" in allowed:

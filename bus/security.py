@@ -14,7 +14,11 @@ so rths gives every test its own certificate authority and locks every link to i
 3. :func:`access_control_config` gives the zenoh access-control entries: default deny; each site
    may publish only under its own ``rths/<test>/<site>/**`` and subscribe only to the keys of
    the sites it reads; peers are identified by their certificate's common name.  Every site
-   carries the same rules and enforces them on its own links, in and out.
+   carries the same rules and enforces them on its own links, in and out.  In a test with
+   several labs each lab is site ``experimental.<lab>`` (certificate ``experimental-<lab>``,
+   :func:`common_name`; :func:`site_reads`).  Sites that reach each other through a router
+   connect to it as clients: the router (certificate ``router``) carries the rules and enforces
+   them on every site's link, the clients carry their certificates only.
 4. :func:`probe_tls` checks, before zenoh connects, that the peer at an endpoint presents a
    certificate of this test's CA with the expected site name and accepts ours;
    :func:`check_connected` checks that a session really has its peers (a refused zenoh
@@ -76,6 +80,8 @@ __all__ = [
     "access_control_config",
     "security_config",
     "key_prefix",
+    "common_name",
+    "site_reads",
     "apply_config",
     "check_connected",
     "probe_tls",
@@ -120,10 +126,36 @@ def _check_test_id(value: str, field: str = "test id") -> str:
     return value
 
 
+def _check_site(value: str, field: str = "site name") -> str:
+    """A site id: a site name, or ``experimental.<lab>`` (a lab of a test with several)."""
+    head, dot, lab = value.partition(".") if isinstance(value, str) else (value, "", "")
+    if dot and head != "experimental":
+        raise UserError(f"{field} {value!r}: only a lab's site id has a dot (experimental.<lab>)")
+    _check_name(head, field)
+    if dot:
+        _check_name(lab, field)
+    return value
+
+
+def common_name(site: str) -> str:
+    """The certificate common name of a site: its id, ``experimental.<lab>`` as ``experimental-<lab>``
+    (a single DNS label, which no public CA may issue; see the module notes)."""
+    return _check_site(site).replace(".", "-")
+
+
+def site_reads(labs: Sequence[str] = ("experimental",)) -> dict[str, tuple[str, ...]]:
+    """Whose keys each site of a test subscribes to: the numerical site reads every lab and the
+    coordinator, each lab the numerical site and the coordinator, the coordinator every site."""
+    labs = tuple(labs)
+    reads = {"numerical": labs + ("coordinator",), "coordinator": ("numerical",) + labs}
+    reads.update(dict.fromkeys(labs, ("numerical", "coordinator")))
+    return reads
+
+
 def key_prefix(test_id: str, site: str | None = None) -> str:
     """``rths/<test>`` or ``rths/<test>/<site>``: where a test's (or a site's) keys live."""
     base = f"rths/{_check_test_id(test_id)}"
-    return base if site is None else f"{base}/{_check_name(site, 'site name')}"
+    return base if site is None else f"{base}/{_check_site(site)}"
 
 
 # ----------------------------------------------------------------------------------------
@@ -435,7 +467,8 @@ def certs_main(out_dir: str | Path, test_id: str, sites: Sequence[str] = SITES, 
         Every file written.
     """
     _check_test_id(test_id)
-    sites = list(sites)
+    # a lab of a multi-site test, experimental.A, has the certificate experimental-A
+    sites = [common_name(s) if isinstance(s, str) and s.startswith("experimental.") else s for s in sites]
     if not sites:
         raise UserError("--sites: name at least one site (e.g. numerical,experimental,coordinator)")
     for site in sites:
@@ -545,7 +578,7 @@ def access_control_config(test_id: str, reads: Mapping[str, Sequence[str]] | Non
     if not reads:
         raise UserError("access control: name at least one site")
     for site, others in reads.items():
-        _check_name(site, "site name")
+        _check_site(site, "site name")
         for other in others:
             if other not in reads:
                 raise UserError(f"access control: site {site!r} reads {other!r}, which is not a site of the test "
@@ -562,22 +595,25 @@ def access_control_config(test_id: str, reads: Mapping[str, Sequence[str]] | Non
             if keys:
                 ids.append(f"{site}-{suffix}")
                 rules.append(_rule(ids[-1], messages, flow, keys))
-        subjects.append({"id": f"{site}-cert", "cert_common_names": [site]})
+        subjects.append({"id": f"{site}-cert", "cert_common_names": [common_name(site)]})
         policies.append({"id": f"{site}-policy", "rules": ids, "subjects": [f"{site}-cert"]})
     return {"access_control": {"enabled": True, "default_permission": "deny", "rules": rules,
                                "subjects": subjects, "policies": policies}}
 
 
 def security_config(site_dir: str | Path, test_id: str, *, site: str | None = None,
-                    reads: Mapping[str, Sequence[str]] | None = None, valid_for: float = 0.0) -> dict[str, Any]:
+                    reads: Mapping[str, Sequence[str]] | None = None, valid_for: float = 0.0,
+                    access: bool = True) -> dict[str, Any]:
     """Everything a site's zenoh session needs: mutual TLS with its files, and the test's access control.
 
     ``site_dir`` is the directory ``rths certs`` wrote for the site (``OUT/<site>/``); the files
     are checked first (:meth:`SiteFiles.check`).  Pass the result as the ``extra`` configuration
-    of :func:`rths.bus.zenoh.open_session` and use ``tls/HOST:PORT`` endpoints.
+    of :func:`rths.bus.zenoh.open_session` and use ``tls/HOST:PORT`` endpoints.  ``access``
+    False leaves the access rules out: a site that reaches the others through a router (a
+    client) has one link, to the router, and the router enforces the rules on every site's link.
     """
     files = SiteFiles.load(site_dir, site, valid_for=valid_for)
-    return {**tls_config(files, check=False), **access_control_config(test_id, reads)}
+    return {**tls_config(files, check=False), **(access_control_config(test_id, reads) if access else {})}
 
 
 def apply_config(config, fragment: Mapping[str, Any]):

@@ -3,13 +3,18 @@
 Sessions are peers with multicast and gossip scouting off and explicit endpoints only: a site
 listens where it is told (loopback by default) and connects where it is told, and nothing is
 discovered (measured here: with gossip off a peer does not relay between two others, so every
-pair that talks is connected directly).  A connection that cannot be made is an error at start
+pair that talks is connected directly).  Sites behind firewalls accept no inbound connection:
+each then connects out to a router as a *client* (``mode = "client"``, no listen endpoint) and
+the router relays between them (:func:`open_router`, ``rths router``; peers connected to a router
+with gossip off do not reach each other through it, clients do).  A connection that cannot be made is an error at start
 (``connect/exit_on_failure`` with a finite timeout, then the peers are counted), never a silent
 empty session.
 
 Key expressions: ``rths/<test-id>/<site>/{trial,daq,status,event,command}`` and a liveliness token
 ``rths/<test-id>/<site>/alive`` per site (a killed peer's token disappears within milliseconds, a
-frozen one's after the lease).
+frozen one's after the lease).  In a test with several labs each lab is the site
+``experimental.<lab>``, and what the numerical site sends one lab carries its name
+(``rths/<test-id>/numerical/trial/<lab>``, :func:`lab_stream`).
 
 Receiving: a process that spins (the experimental site's real-time loop) must not take zenoh
 callbacks — latency went to seconds and three quarters of the messages were lost when it did —
@@ -41,8 +46,8 @@ import zenoh
 
 from rths.errors import LinkSilentError, UserError
 
-__all__ = ["open_session", "session_config", "check_endpoint", "free_port", "key", "Inbox",
-           "LivelinessWatch", "SITES", "STREAMS", "runtime_spec", "size_runtime"]
+__all__ = ["open_session", "open_router", "session_config", "check_endpoint", "free_port", "key", "lab_stream",
+           "Inbox", "LivelinessWatch", "SITES", "STREAMS", "runtime_spec", "size_runtime"]
 
 log = logging.getLogger(__name__)
 
@@ -88,6 +93,13 @@ def key(test_id: str, site: str, stream: str) -> str:
     return f"rths/{test_id}/{site}/{stream}"
 
 
+def lab_stream(stream: str, site: str) -> str:
+    """The numerical site's stream addressed to one lab: ``trial`` (the test's one experimental
+    site) or ``trial/<lab>`` for site ``experimental.<lab>`` of a test with several labs."""
+    _, dot, lab = site.partition(".")
+    return f"{stream}/{lab}" if dot else stream
+
+
 def check_endpoint(endpoint: str, *, field: str = "endpoint", loopback_only: bool = False) -> str:
     """Validate ``proto/host:port`` (tcp, tls, udp, quic); return it.
 
@@ -125,8 +137,8 @@ def free_port() -> int:
 
 
 def session_config(listen: Iterable[str] = ("tcp/127.0.0.1:0",), connect: Iterable[str] = (), *,
-                   timeout: float = 10.0, extra: dict | None = None) -> zenoh.Config:
-    """A peer's configuration: scouting off, explicit endpoints, connect failures are errors.
+                   timeout: float = 10.0, extra: dict | None = None, mode: str = "peer") -> zenoh.Config:
+    """A session's configuration: scouting off, explicit endpoints, connect failures are errors.
 
     Parameters
     ----------
@@ -137,12 +149,17 @@ def session_config(listen: Iterable[str] = ("tcp/127.0.0.1:0",), connect: Iterab
     extra : dict, optional
         More configuration merged on top (TLS, access control: :mod:`rths.bus.security`), as
         ``{"path/of/key": value}`` or nested dicts.
+    mode : {"peer", "client", "router"}
+        ``peer`` (the sites between themselves), ``client`` (a site behind a firewall that
+        connects out to a router and listens on nothing), ``router`` (:func:`open_router`).
     """
     listen, connect = list(listen), list(connect)
     for ep in listen + connect:
         check_endpoint(ep)
+    if mode not in ("peer", "client", "router"):
+        raise ValueError(f"mode must be 'peer', 'client' or 'router', got {mode!r}")
     conf = {
-        "mode": "peer",
+        "mode": mode,
         "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
         "listen": {"endpoints": listen},
         "connect": {"endpoints": connect, "exit_on_failure": True,
@@ -167,19 +184,23 @@ def _flatten(tree: dict, prefix: str = "") -> dict[str, Any]:
 
 
 def open_session(listen: Iterable[str] = ("tcp/127.0.0.1:0",), connect: Iterable[str] = (), *,
-                 timeout: float = 10.0, extra: dict | None = None, peers: int | None = None) -> zenoh.Session:
-    """Open a peer session and check it is connected to ``peers`` peers (default: one per connect).
+                 timeout: float = 10.0, extra: dict | None = None, peers: int | None = None,
+                 mode: str = "peer") -> zenoh.Session:
+    """Open a session and check it is connected to ``peers`` peers (default: one per connect).
 
-    Raises :class:`~rths.errors.LinkSilentError` naming the endpoints when a peer cannot be
-    reached within ``timeout`` (zenoh itself would open a session with nobody in it).
+    ``mode = "client"``: connect out to a router (``connect``), listen on nothing, and check the
+    router is there.  Raises :class:`~rths.errors.LinkSilentError` naming the endpoints when a
+    peer cannot be reached within ``timeout`` (zenoh itself would open a session with nobody in it).
     """
     connect = list(connect)
+    if mode == "client":
+        listen = []
     want = len(connect) if peers is None else peers
     deadline = time.monotonic() + timeout
     while True:
         try:
             session = zenoh.open(session_config(listen, connect, timeout=max(0.2, deadline - time.monotonic()),
-                                                extra=extra))
+                                                extra=extra, mode=mode))
             break
         except zenoh.ZError as exc:
             text = str(exc)
@@ -190,14 +211,28 @@ def open_session(listen: Iterable[str] = ("tcp/127.0.0.1:0",), connect: Iterable
             if "Unable to connect" in text:
                 raise LinkSilentError(f"no zenoh peer answered at {where} within {timeout:g} s") from None
             raise LinkSilentError(f"zenoh session on {where} failed to open: {text.splitlines()[0]}") from None
-    while len(session.info.peers_zid()) < want:
+    linked = session.info.routers_zid if mode == "client" else session.info.peers_zid
+    while len(linked()) < min(want, 1 if mode == "client" else want):
         if time.monotonic() > deadline:
-            got = len(session.info.peers_zid())
+            got = len(linked())
             session.close()
             raise LinkSilentError(f"connected to {got} of {want} zenoh peers at {', '.join(connect)} "
                                   f"within {timeout:g} s (a refused TLS handshake looks like this too)")
         time.sleep(0.01)
     return session
+
+
+def open_router(listen: Iterable[str], *, extra: dict | None = None) -> zenoh.Session:
+    """A zenoh session in router mode listening on ``listen`` (explicit endpoints, scouting off):
+    the meeting point of sites that cannot accept inbound connections (each connects out to it
+    as a client and the router relays between them)."""
+    listen = list(listen)
+    if not listen:
+        raise UserError("a router listens somewhere: give --listen tcp/HOST:PORT")
+    try:
+        return zenoh.open(session_config(listen, (), extra=extra, mode="router"))
+    except zenoh.ZError as exc:
+        raise LinkSilentError(f"the router could not listen on {', '.join(listen)}: {str(exc).splitlines()[0]}") from None
 
 
 class Inbox:
@@ -321,17 +356,20 @@ class LivelinessWatch:
     """
 
     def __init__(self, session: zenoh.Session, test_id: str, *, on_change: Callable[[str, bool], None] | None = None,
-                 poll: bool = False) -> None:
+                 poll: bool = False, sites: Iterable[str] | None = None) -> None:
         self.alive: set[str] = set()
         self.gone: dict[str, float] = {}
         self._lock = threading.Lock()
         self._on_change = on_change
         self._prefix = f"rths/{test_id}/"
-        expr = f"rths/{test_id}/*/alive"
+        # one subscription per site when the sites are known: each is within that site's keys, which
+        # a router's access rules allow (a wildcard over every site is no single site's key)
+        exprs = [f"rths/{test_id}/*/alive"] if sites is None else [key(test_id, site, "alive") for site in sites]
+        live = session.liveliness()
         if poll:
-            self._sub = session.liveliness().declare_subscriber(expr, zenoh.handlers.FifoChannel(256), history=True)
+            self._subs = [live.declare_subscriber(e, zenoh.handlers.FifoChannel(256), history=True) for e in exprs]
         else:
-            self._sub = session.liveliness().declare_subscriber(expr, self._sample, history=True)
+            self._subs = [live.declare_subscriber(e, self._sample, history=True) for e in exprs]
         self._poll = poll
 
     def _site(self, key_expr) -> str:
@@ -353,8 +391,9 @@ class LivelinessWatch:
     def update(self) -> None:
         """Poll mode: take the liveliness changes that arrived."""
         if self._poll:
-            while (sample := self._sub.try_recv()) is not None:
-                self._sample(sample)
+            for sub in self._subs:
+                while (sample := sub.try_recv()) is not None:
+                    self._sample(sample)
 
     def wait_for(self, sites: Iterable[str], timeout: float) -> bool:
         """True once every site in ``sites`` is alive; False after ``timeout``."""
@@ -368,7 +407,8 @@ class LivelinessWatch:
         return want <= self.alive
 
     def close(self) -> None:
-        try:
-            self._sub.undeclare()
-        except zenoh.ZError:
-            pass
+        for sub in self._subs:
+            try:
+                sub.undeclare()
+            except zenoh.ZError:
+                pass

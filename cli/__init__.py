@@ -32,6 +32,7 @@ _COMMANDS = [
     "track",       # rths track
     "emulator",    # rths emulator
     "certs",       # rths certs: a test's CA and site certificates
+    "router",      # rths router: the zenoh router sites behind firewalls connect out to
     "campaign",    # rths campaign: many benchmark runs, batched, on Dask
     "schema",      # rths schema: the JSON Schema of test definitions, for editors
 ]

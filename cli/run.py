@@ -12,6 +12,10 @@ validate -> execute), shows progress, prints a summary and writes the run direct
         summary.json      the outcome, the criteria, the loop's figures, the sites
         *.png             the analysis of the recordings
 
+With several labs each lab's files carry its site id (``experimental.A.log``, ``experimental.A.mcap``,
+``emulator.A.log``, ``model.A.json``), the criteria have an ``interfaces`` entry per lab, and the
+tracking figures are drawn per interface (``tracking.A.png``).
+
 Exit status: 0 completed, 1 aborted or void (the reason is printed and in the summary), 2 a user
 mistake (before anything starts).
 """
@@ -21,14 +25,13 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import random
-import subprocess
 import sys
 import time
 from datetime import UTC, datetime
 from pathlib import Path
 
 from rths.cli.common import check_folder, nonnegative, port, positive, rate
+from rths.cli.launch import connect, coordinator_endpoints, start_sites, stop
 from rths.errors import UserError
 
 __all__ = ["register", "run", "start_sites"]
@@ -133,13 +136,6 @@ def _check_output(path: str | None, flag: str) -> None:
         raise UserError(f"{flag} {path}: the directory {p.parent} is not writable")
 
 
-def _private_bus(bus: str) -> str:
-    """The default ``udp:`` group is shared by every run on the host: give this run its own."""
-    if bus != "udp:":
-        return bus
-    return f"udp:ff11::{random.randrange(0x100, 0xFFFF):x}@{random.randrange(40000, 60000)}"
-
-
 def _run_dir(root: str, name: str) -> Path:
     stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
     base = Path(root) / f"{name}-{stamp}"
@@ -149,126 +145,6 @@ def _run_dir(root: str, name: str) -> Path:
         path = base.with_name(f"{base.name}-{i}")
     path.mkdir(parents=True)
     return path
-
-
-def start_sites(defn, run_dir: Path, *, relay: bool = False):
-    """Resolve endpoints and bus, write ``test.toml``, start the site processes.
-
-    ``relay``: put a link the run can cut between the numerical and the experimental site (an
-    in-process :class:`rths.sites.distributed.wan.TcpRelay` with the test's WAN profile, for fault injection)
-    instead of the ``wan`` process.  Returns ``(defn, {site: Popen})``, and with ``relay`` the
-    relay as a third item; the caller stops them.
-    """
-    from rths.bus.zenoh import free_port
-    from rths.config.definition import apply_overrides, dump_toml
-    from rths.emulator.host import die_with_parent
-
-    link = defn.link
-    wan = bool(link.wan_delay_ms or link.wan_jitter_ms or link.wan_loss or link.wan_profile) or relay
-    if relay and link.wan_loss:
-        raise UserError("--inject cut:link / spike:link cut a TCP link; drop link.wan_loss (a datagram link)")
-    secure = bool(defn.security.certs)
-    if secure and link.wan_loss:
-        raise UserError("security.certs: TLS runs over TCP; drop link.wan_loss (a datagram link)")
-    proto = "udp" if link.wan_loss else "tls" if secure else "tcp"
-    ex_port, relay_port = free_port(), free_port()
-    ex_ep = [f"{proto}/127.0.0.1:{ex_port}"]
-    nu_ep = [f"tcp/127.0.0.1:{free_port()}"]
-    # the numerical site reaches the experimental site through the emulated WAN, when there is one;
-    # the coordinator talks to both directly
-    via = [f"{proto}/127.0.0.1:{relay_port}"] if wan else ex_ep
-    if defn.experimental.setup == "can":   # an emulated setup uses no bus
-        defn = apply_overrides(defn, **{"experimental.bus": _private_bus(defn.experimental.bus)})
-    defn = defn.with_absolute_paths()
-    data = defn.model_dump(by_alias=True)
-    if secure:
-        nu_ep = [f"tls/127.0.0.1:{nu_ep[0].rpartition(':')[2]}"]
-    data["sites"]["experimental"] = {"listen": ex_ep + ([f"tcp/127.0.0.1:{free_port()}"] if proto == "udp" else []),
-                                     "connect": []}
-    data["sites"]["numerical"] = {"listen": nu_ep, "connect": via}
-    from rths.config.definition import parse_test
-
-    defn = parse_test(data, "resolved test", base_dir=defn.base_dir)
-    run_dir = run_dir.resolve()   # the sites may run in the test definition's folder
-    test_file = run_dir / "test.toml"
-    test_file.write_text(f"# resolved by rths run at {datetime.now(UTC).isoformat()}\n"
-                         + (f"# relative paths are relative to {defn.base_dir}\n" if defn.base_dir else "")
-                         + dump_toml(defn))
-    py = [sys.executable, "-m", "rths"]
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
-    procs: dict[str, subprocess.Popen] = {}
-    cwd = defn.base_dir or None
-
-    def start(name: str, cmd: list[str]) -> None:
-        log = open(run_dir / f"{name}.log", "w")
-        procs[name] = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
-                                       env=env, cwd=cwd, preexec_fn=die_with_parent)
-        log.close()
-
-    relay_obj = None
-    if relay:
-        from rths.bus.link_model import WanProfile
-        from rths.sites.distributed.wan import TcpRelay
-
-        profile = (WanProfile.load(defn.path(link.wan_profile)) if link.wan_profile else
-                   WanProfile(delay_ms=link.wan_delay_ms / 2.0, jitter_ms=link.wan_jitter_ms / 2 ** 0.5))
-        relay_obj = TcpRelay(relay_port, ex_port, profile).start()
-    elif wan:
-        start("wan", [sys.executable, "-m", "rths.sites.distributed.wan", "--listen", str(relay_port), "--connect", str(ex_port)]
-              + (["--udp"] if proto == "udp" else [])
-              + (["--profile", str(defn.path(link.wan_profile).resolve())] if link.wan_profile else
-                 ["--delay-ms", repr(link.wan_delay_ms / 2.0), "--jitter-ms", repr(link.wan_jitter_ms / 2 ** 0.5),
-                  "--loss", repr(link.wan_loss)]))
-    if defn.experimental.setup == "can" and defn.experimental.emulator:
-        start("emulator", py + ["site", "emulator", "--test", str(test_file), "--run-dir", str(run_dir)])
-    start("experimental", py + ["site", "experimental", "--test", str(test_file), "--run-dir", str(run_dir)])
-    start("numerical", py + ["site", "numerical", "--test", str(test_file), "--run-dir", str(run_dir)])
-    # which processes belong to this run (for the lab's operator, and for fault tests)
-    (run_dir / "sites.json").write_text(json.dumps({name: p.pid for name, p in procs.items()}, indent=2))
-    return (defn, procs, relay_obj) if relay else (defn, procs)
-
-
-def _connect(endpoints: list[str], procs: dict, run_dir: Path, timeout: float = 60.0, extra: dict | None = None):
-    """The coordinator's session to the sites; a site that dies while starting is named, with
-    the last line of its log, instead of a minute of waiting."""
-    from rths.bus.zenoh import open_session
-    from rths.errors import LinkSilentError
-
-    end = time.monotonic() + timeout
-    while True:
-        for name, proc in procs.items():
-            if proc.poll() is not None:
-                log = run_dir / f"{name}.log"
-                last = log.read_text().strip().splitlines()[-1:] if log.exists() else []
-                raise LinkSilentError(f"the {name} site exited while starting (status {proc.returncode})"
-                                      + (f": {last[0]}" if last else "") + f"; see {log}")
-        try:
-            return open_session([], endpoints, timeout=min(2.0, max(0.2, end - time.monotonic())), extra=extra)
-        except LinkSilentError:
-            if time.monotonic() > end:
-                raise
-
-
-def _stop(procs: dict, timeout: float = 10.0) -> dict:
-    """Wait for the sites, then SIGTERM, then SIGKILL; the emulator last."""
-    end = time.monotonic() + timeout
-    codes = {}
-    services = ("emulator", "wan")   # they serve until told to stop
-    for name in [n for n in procs if n not in services] + [n for n in procs if n in services]:
-        proc = procs[name]
-        if name in services:
-            proc.terminate()
-        try:
-            proc.wait(max(0.1, end - time.monotonic()))
-        except subprocess.TimeoutExpired:
-            proc.terminate()
-            try:
-                proc.wait(5)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait(5)
-        codes[name] = proc.returncode
-    return codes
 
 
 class _Progress:
@@ -336,9 +212,15 @@ def _summary_text(summary: dict) -> str:
         lines.append("  " + "  ".join(f"{k} {fmt(crit.get(k))}" for k in keys) + "   (J1 ms, J2-J9 %)")
     tracking = summary.get("tracking") or {}
     if tracking and (summary.get("rates") or {}).get("ratio", 1) > 1:
-        keys_t = [k for k in ("J1", "J1_signed", "J2", "J2_true", "J2_floor", "J3") if k in tracking]
-        lines.append(f"  tracking at the lab's {tracking.get('tracking_rate_hz', 0):g} Hz: "
-                     + "  ".join(f"{k} {fmt(tracking.get(k))}" for k in keys_t))
+        # one lab's criteria, or several labs' {site: criteria}
+        per_lab = {"": tracking} if "tracking_rate_hz" in tracking else tracking
+        for site, one in per_lab.items():
+            keys_t = [k for k in ("J1", "J1_signed", "J2", "J2_true", "J2_floor", "J3") if k in one]
+            lines.append(f"  tracking{' of ' + site if site else ''} at the lab's {one.get('tracking_rate_hz', 0):g} Hz: "
+                         + "  ".join(f"{k} {fmt(one.get(k))}" for k in keys_t))
+    for name, one in (crit.get("interfaces") or {}).items():   # several labs: each interface's tracking
+        lines.append(f"    interface {name}: " + "  ".join(f"{k} {fmt(one.get(k))}" for k in
+                                                          ("J1", "J1_signed", "J2", "J2_true", "J2_floor", "J3")))
     if isinstance(crit.get("peak_drift_m"), list):   # the MR damper building
         drifts = ", ".join(f"{1e3 * d:.2f}" for d in crit["peak_drift_m"])
         lines.append(f"  building ({crit.get('strategy')}): peak drifts {drifts} mm, normalised peak drift "
@@ -349,6 +231,9 @@ def _summary_text(summary: dict) -> str:
     lines.append(f"  steps {loop.get('steps', 0)}{by}, late targets {loop.get('late_targets', 0)}, predicted "
                  f"{loop.get('predicted_steps', 0)}, missed cycles {loop.get('missed_cycles', 0)}, {what} "
                  f"p50 {fmt(lat.get('p50'))} us p99 {fmt(lat.get('p99'))} us max {fmt(lat.get('max'))} us")
+    for site, one in (loop.get("sites") or {}).items():
+        lines.append(f"    {site}: {one.get('outcome')}, late targets {one.get('late_targets', 0)}, predicted "
+                     f"{one.get('predicted_steps', 0)}, missed cycles {one.get('missed_cycles', 0)}")
     link = summary.get("link") or {}
     if link:
         lines.append(f"  link check: {link.get('advice')}" + ("  [forced]" if link.get("forced") else ""))
@@ -420,6 +305,7 @@ def _experiment(args) -> int | None:
 
 def run(args) -> int:
     from rths.config.definition import dump_toml
+    from rths.config.multisite import site_ids
     from rths.sites.distributed.coordinator import Coordinator
     from rths.sites.distributed.experimental import check_experimental
     from rths.sites.distributed.numerical import check_numerical
@@ -432,10 +318,14 @@ def run(args) -> int:
     _check_scheduling(defn)
     _check_output(args.json, "--json")
     check_folder(args.runs_dir, "--runs-dir", create=not args.check)
-    if defn.experimental.setup == "can" and not args.attach:
+    if not args.attach:   # every lab's CAN bus
         from rths.cli.common import check_bus
+        from rths.config.multisite import lab_names, lab_view
 
-        check_bus(defn.experimental.bus, "experimental.bus")
+        for lab in lab_names(defn):
+            ex = lab_view(defn, lab).experimental
+            if ex.setup == "can":
+                check_bus(ex.bus, "experimental.bus" if lab is None else f"experimental.{lab}.bus")
     injections = [parse_injection(text) for text in args.inject or []]
     if args.live and args.live_port:
         _check_port_free(args.live_port)
@@ -448,9 +338,12 @@ def run(args) -> int:
             raise
         except (OSError, ValueError) as exc:
             raise UserError(f"--wan-profile {defn.link.wan_profile}: {exc}") from None
-    if args.check:
+    if args.check:   # every site's section: the numerical model, and each lab against its limits
+        from rths.config.multisite import lab_views
+
         _, reasons = check_numerical(defn)
-        reasons += check_experimental(defn)
+        for site, view in lab_views(defn).items():
+            reasons += [r if not defn.labs else f"{site}: {r}" for r in check_experimental(view)]
         if reasons:
             raise UserError("; ".join(reasons))
         print(dump_toml(defn))
@@ -469,21 +362,19 @@ def run(args) -> int:
     extra = session_extra(defn, "coordinator")
     run_dir = _run_dir(args.runs_dir, defn.test.name)
     relay = None
+    n_sites = 1 + len(site_ids(defn))
     if args.attach:
         procs = {}
-        endpoints = args.connect or [ep for ep in defn.sites.experimental.listen + defn.sites.numerical.listen
-                                     if not ep.endswith(":0")]
-        if len(endpoints) < 2:
-            raise UserError("--attach: give both sites' endpoints (--connect tcp/HOST:PORT twice, or [sites] listen "
-                            "entries with ports in the test definition)")
+        endpoints = args.connect or [ep for ep in coordinator_endpoints(defn) if not ep.endswith(":0")]
+        if len(endpoints) < n_sites and not defn.sites.router:
+            raise UserError(f"--attach: give every site's endpoint (--connect tcp/HOST:PORT {n_sites} times, or "
+                            "[sites] listen entries with ports in the test definition)")
     elif any(inj.kind in ("cut", "spike") for inj in injections):
         defn, procs, relay = start_sites(defn, run_dir, relay=True)
-        tcp = [ep for ep in defn.sites.experimental.listen if ep.startswith(("tcp/", "tls/"))]
-        endpoints = tcp[:1] + defn.sites.numerical.listen
+        endpoints = coordinator_endpoints(defn)
     else:
         defn, procs = start_sites(defn, run_dir)
-        tcp = [ep for ep in defn.sites.experimental.listen if ep.startswith(("tcp/", "tls/"))]
-        endpoints = tcp[:1] + defn.sites.numerical.listen
+        endpoints = coordinator_endpoints(defn)
     progress = _Progress(args.quiet)
     outcome = None
     session = coordinator = live = tap = None
@@ -491,19 +382,15 @@ def run(args) -> int:
     actuators_probe = None
     t0 = time.monotonic()
     try:
-        session = _connect(endpoints, procs, run_dir, extra=extra)
+        session = connect(endpoints, procs, run_dir, extra=extra, mode="client" if defn.sites.router else "peer")
         coordinator = Coordinator(defn, session, on_event=progress)
         if injections:
-            from rths.sites.lab.faults import Injector
-
-            nodes = defn.experimental.nodes or _node_ids(defn) if defn.experimental.setup == "can" else []
-            injectors = [Injector(inj, procs, coordinator, relay=relay, bus_url=defn.experimental.bus,
-                                  node_ids=nodes).start() for inj in injections]
+            injectors = _injectors(injections, defn, procs, coordinator, relay)
         if args.live:
             from rths.sites.recording.live import LAYOUT_PATH, LiveView, WireTap
 
             live = LiveView(args.live_port)
-            tap = WireTap(session, defn.test.name, live, defn.dt)
+            tap = WireTap(session, defn.test.name, live, defn.dt, sites=site_ids(defn))
             print(f"rths run: live view on {live.url} (Foxglove: open connection, Foxglove WebSocket; layout "
                   f"{LAYOUT_PATH})", file=sys.stderr, flush=True)
         outcome = coordinator.run()
@@ -525,9 +412,9 @@ def run(args) -> int:
             coordinator.close()
         if session is not None:
             session.close()
-        codes = _stop(procs)
-        if relay is not None:
-            relay.stop()
+        codes = stop(procs)
+        for r in (relay.values() if isinstance(relay, dict) else [relay] if relay is not None else []):
+            r.stop()
     summary = {
         "test": defn.test.name, "mode": defn.test.mode, "rate_hz": defn.rate_hz, "rates": defn.rates.as_dict(),
         "state": outcome.state, "reason": outcome.reason, "timing": outcome.timing,
@@ -537,14 +424,9 @@ def run(args) -> int:
                          "mcap": f"{name}.mcap" if (run_dir / f"{name}.mcap").exists() else None,
                          "recording": (outcome.reports.get(name) or {}).get("recording"),
                          "final_state": (outcome.reports.get(name) or {}).get("outcome")
-                         or ("stopped" if name in ("emulator", "wan") else None)}
+                         or ("stopped" if name.partition(".")[0] in ("emulator", "wan") else None)}
                   for name in procs},
-        "actuators": (outcome.reports.get("experimental") or {}).get("actuators")
-        or (f"{actuators_probe['state']} (read from the nodes; the experimental site did not report)"
-            if actuators_probe else None),
-        "rest": (outcome.reports.get("experimental") or {}).get("rest"),
-        "energy": (outcome.reports.get("experimental") or {}).get("energy"),
-        "can": (outcome.reports.get("experimental") or {}).get("can"),
+        **_lab_reports(defn, outcome, actuators_probe),
         "link": outcome.link,
         "k_exp": outcome.k_exp,
         "realtime": _realtime(outcome, run_dir),
@@ -569,14 +451,31 @@ def run(args) -> int:
 
 
 def _realtime(outcome, run_dir: Path) -> dict:
-    """What each site's loop thread got (its scheduling), the emulator's from its file."""
+    """What each site's loop thread got (its scheduling), each emulator's from its file
+    (``emulator.realtime.json``, or ``emulator.<lab>.realtime.json`` with several labs)."""
     out = dict(outcome.realtime)
-    emu = run_dir / "emulator.realtime.json"
-    if emu.is_file():
+    for emu in sorted(run_dir.glob("emulator*.realtime.json")):
         try:
-            out["emulator"] = json.loads(emu.read_text())
+            out[emu.name.removesuffix(".realtime.json")] = json.loads(emu.read_text())
         except (OSError, ValueError):
             pass
+    return out
+
+
+def _lab_reports(defn, outcome, probe) -> dict:
+    """What each lab reported of its actuators at the end: ``actuators``, ``rest``, ``energy``,
+    ``can`` (with several labs each is ``{site: ...}``)."""
+    from rths.config.multisite import site_ids
+
+    out = {}
+    probes = (probe or {}) if defn.labs else {"experimental": probe}
+    for field in ("actuators", "rest", "energy", "can"):
+        values = {site: (outcome.reports.get(site) or {}).get(field) for site in site_ids(defn)}
+        if field == "actuators":   # a lab that did not report: its nodes' state read over its bus
+            for site, state in values.items():
+                if state is None and probes.get(site):
+                    values[site] = f"{probes[site]['state']} (read from the nodes; the {site} site did not report)"
+        out[field] = values if defn.labs else values["experimental"]
     return out
 
 
@@ -589,15 +488,43 @@ def _node_ids(defn) -> list[int]:
 
 def _check_injection(injection, defn, attach: bool) -> None:
     """A scenario this run can carry out, or a one-line refusal before anything starts."""
+    from rths.config.multisite import lab_view
+
+    name = injection.name
     if attach and injection.kind in ("kill", "stop", "cut", "spike"):
-        raise UserError(f"--inject {injection.scenario}: with --attach the sites are not this run's processes")
-    if injection.kind == "can" and defn.experimental.setup != "can":
-        raise UserError(f"--inject {injection.scenario}: the test's experimental setup is emulated in process; "
+        raise UserError(f"--inject {name}: with --attach the sites are not this run's processes")
+    at_lab = injection.target != "numerical"
+    if defn.labs and at_lab and injection.lab is None:
+        raise UserError(f"--inject {name}: this test has several labs ({', '.join(defn.labs)}); name the one it "
+                        f"strikes ({injection.scenario}{'.' if injection.kind in ('kill', 'stop') else ':'}"
+                        f"{next(iter(defn.labs))})")
+    if injection.lab is not None and not defn.labs:
+        raise UserError(f"--inject {name}: this test has one experimental site; drop the lab's name")
+    if injection.lab is not None and injection.lab not in defn.labs:
+        raise UserError(f"--inject {name}: no lab {injection.lab!r}; the labs are {', '.join(defn.labs)}")
+    ex = lab_view(defn, injection.lab).experimental
+    if injection.kind == "can" and ex.setup != "can":
+        raise UserError(f"--inject {name}: the lab's experimental setup is emulated in process; "
                         "set experimental.setup = \"can\"")
-    if injection.target == "emulator" and not (defn.experimental.setup == "can" and defn.experimental.emulator):
-        raise UserError(f"--inject {injection.scenario}: this run starts no emulator process")
-    if injection.target == "drop" and not defn.experimental.emulator:
-        raise UserError("--inject can:drop: the emulator host drops the frames; this run starts none")
+    if injection.target == "emulator" and not (ex.setup == "can" and ex.emulator):
+        raise UserError(f"--inject {name}: this run starts no emulator process")
+    if injection.target == "drop" and not ex.emulator:
+        raise UserError(f"--inject {name}: the emulator host drops the frames; this run starts none")
+
+
+def _injectors(injections, defn, procs, coordinator, relay) -> list:
+    """One running :class:`rths.sites.lab.faults.Injector` per scenario, with its lab's link and bus."""
+    from rths.config.multisite import lab_view, site_id
+    from rths.sites.lab.faults import Injector
+
+    out = []
+    for inj in injections:
+        view = lab_view(defn, inj.lab)
+        ex = view.experimental
+        nodes = (ex.nodes or _node_ids(view)) if ex.setup == "can" else []
+        link = relay.get(site_id(inj.lab)) if isinstance(relay, dict) else relay
+        out.append(Injector(inj, procs, coordinator, relay=link, bus_url=ex.bus, node_ids=nodes).start())
+    return out
 
 
 def _check_port_free(port: int) -> None:
@@ -632,18 +559,27 @@ def _probe_actuators(defn, procs: dict, outcome, injector) -> dict | None:
     """After a fault: the nodes' device state, read over the bus (the lab's operator console),
     when the emulator is still up.  When the experimental site is dead the nodes are watched until
     their set-point watchdog has put them out of ACTIVE (or 5 s); returns ``{"state", "after_s"}``
-    (seconds from the injection) or None."""
-    emu = procs.get("emulator")
-    if emu is None or emu.poll() is not None or defn.experimental.setup != "can":
+    (seconds from the injection) or None; with several labs ``{site: ...}``."""
+    from rths.config.multisite import lab_names, lab_view, site_id
+
+    out = {}
+    for lab in lab_names(defn):
+        suffix = "" if lab is None else f".{lab}"
+        out[site_id(lab)] = _probe_lab(lab_view(defn, lab), procs.get("emulator" + suffix), procs.get(site_id(lab)),
+                                       site_id(lab), outcome, injector)
+    return out if defn.labs else out["experimental"]
+
+
+def _probe_lab(view, emu, exp, site: str, outcome, injector) -> dict | None:
+    if emu is None or emu.poll() is not None or view.experimental.setup != "can":
         return None
     from rths.sites.lab.faults import CanFaultInjector, wait_until
 
-    exp = procs.get("experimental")
     # the experimental site ramps and holds before it leaves: read the states after that
-    if exp is not None and outcome is not None and "experimental" in outcome.reports:
+    if exp is not None and outcome is not None and site in outcome.reports:
         wait_until(lambda: exp.poll() is not None, 15.0)
     try:
-        console = CanFaultInjector(defn.experimental.bus, defn.experimental.nodes or _node_ids(defn))
+        console = CanFaultInjector(view.experimental.bus, view.experimental.nodes or _node_ids(view))
     except Exception:  # noqa: BLE001 - the probe is a convenience of the report
         return None
     try:
@@ -661,8 +597,10 @@ def _probe_actuators(defn, procs: dict, outcome, injector) -> dict | None:
 
 
 def _injection_summary(injection, injector, outcome, probe) -> dict:
-    """The scenario, when it was injected and detected, and by whom (coordinator clock, s)."""
-    out = {"scenario": injection.scenario, "at_s": injection.at_s, "detail": getattr(injector, "detail", None),
+    """The scenario, when it was injected and detected, and by whom (coordinator clock, s); when
+    each lab began its soft stop (HOLD, then the ramp to rest)."""
+    site = "experimental" if injection.lab is None else f"experimental.{injection.lab}"
+    out = {"scenario": injection.name, "at_s": injection.at_s, "detail": getattr(injector, "detail", None),
            "error": getattr(injector, "error", None), "injected_at_s": None, "detected_at_s": None,
            "detection_s": None, "detected_by": None, "device_state_after": probe}
     t_inj = getattr(injector, "injected_at", None)
@@ -670,20 +608,24 @@ def _injection_summary(injection, injector, outcome, probe) -> dict:
         return out
     out["injected_at_s"] = round(t_inj, 4)
     out["injected_unix"] = getattr(injector, "injected_unix", None)   # to find it in the recordings' log times
-    t0 = (outcome.reports.get("experimental") or {}).get("clock_t0_unix")
+    t0 = (outcome.reports.get(site) or {}).get("clock_t0_unix")
     if t0 is not None and out["injected_unix"] is not None:
         out["test_time_s"] = round(out["injected_unix"] - t0, 4)   # since the lab's clock started
-    out["site_stopped_s"] = None   # the experimental site began its soft stop (HOLD, ramp to rest)
-    for t, site, state, detail in outcome.events:
-        if site not in ("numerical", "experimental") or state not in ("stopping", "finished", "gone") or t < t_inj - 1e-3:
+    out["site_stopped_s"] = None   # the struck lab began its soft stop (HOLD, ramp to rest)
+    stopped: dict = {}
+    for t, who, state, detail in outcome.events:
+        if who in ("coordinator", "injector") or state not in ("stopping", "finished", "gone") or t < t_inj - 1e-3:
             continue
         if state == "finished" and outcome.state == "completed":
             continue
         if out["detected_at_s"] is None:
             out["detected_at_s"], out["detection_s"] = t, round(max(0.0, t - t_inj), 4)
-            out["detected_by"] = f"{site}: {detail}" if detail else site
-        if site == "experimental" and state in ("stopping", "finished") and out["site_stopped_s"] is None:
-            out["site_stopped_s"] = round(max(0.0, t - t_inj), 4)
+            out["detected_by"] = f"{who}: {detail}" if detail else who
+        if who.startswith("experimental") and state in ("stopping", "finished") and who not in stopped:
+            stopped[who] = round(max(0.0, t - t_inj), 4)
+    out["site_stopped_s"] = stopped.get(site)
+    if len(stopped) > 1 or (stopped and site not in stopped):
+        out["sites_stopped_s"] = stopped
     late = (outcome.loop or {}).get("late_data") or {}
     if out["detected_at_s"] is None and outcome.state == "completed":
         out["detected_by"] = "not a fault that ends the test" + (f" (late data: {late})" if late else "")

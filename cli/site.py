@@ -8,6 +8,9 @@ numerical site connects to it, the coordinator connects to both)::
     lab A$ rths site emulator --test test.toml          # or real CiA 408 nodes on the bus
     lab B$ rths site numerical --test test.toml --listen tcp/0.0.0.0:7448 --connect tcp/LAB_A:7447
     lab B$ rths run test.toml --attach --connect tcp/LAB_A:7447 --connect tcp/127.0.0.1:7448
+
+A test with several labs (``[experimental.<lab>]``) starts each lab's site and emulator with
+``--name LAB``; with ``[sites] router`` every site connects out to the router instead.
 """
 
 from __future__ import annotations
@@ -39,6 +42,9 @@ def register(sub) -> None:
                    help="zenoh endpoint to connect to, repeatable (default: the test's [sites] entry; "
                         "the numerical site connects to the experimental site's)")
     p.add_argument("--run-dir", metavar="DIR", help="where the site writes its recording and model (default: none)")
+    p.add_argument("--name", metavar="LAB",
+                   help="experimental or emulator: which lab of a test with several experimental sites "
+                        "([experimental.LAB] in the test definition)")
     p.add_argument("--spawn-emulator", action="store_true",
                    help="experimental: start the emulator behind the bus too (rths run starts it separately)")
     p.add_argument("--start-timeout", type=positive("--start-timeout", "s"), default=60.0, metavar="S",
@@ -52,14 +58,21 @@ def _interrupt(signum, frame):  # noqa: ARG001
 
 def _endpoints(args, defn, role: str) -> tuple[list[str], list[str]]:
     from rths.bus.zenoh import check_endpoint
+    from rths.config.multisite import lab_view, lab_views
 
-    mine = getattr(defn.sites, role)
+    if defn.sites.router:   # every site connects out to the router; none listens
+        if args.listen or args.connect:
+            raise UserError(f"{role}: the test's sites connect to the router {', '.join(defn.sites.router)} "
+                            "([sites] router); drop --listen/--connect")
+        return [], list(defn.sites.router)
+    mine = getattr(lab_view(defn, args.name).sites if role == "experimental" else defn.sites, role)
     listen = args.listen if args.listen else list(mine.listen)
     connect = args.connect if args.connect else list(mine.connect)
-    if role == "numerical" and not connect:
-        connect = [ep for ep in defn.sites.experimental.listen if not ep.endswith(":0")]
-        if not connect:
-            raise UserError("numerical: give --connect tcp/HOST:PORT of the experimental site "
+    if role == "numerical" and not connect:   # every lab's listen endpoint
+        connect = [ep for view in lab_views(defn).values() for ep in view.sites.experimental.listen[:1]
+                   if not ep.endswith(":0")]
+        if len(connect) < len(lab_views(defn)):
+            raise UserError("numerical: give --connect tcp/HOST:PORT of every experimental site "
                             "(or [sites.experimental] listen with a port in the test definition)")
     for ep in listen:
         check_endpoint(ep, field="--listen")
@@ -83,14 +96,18 @@ def run(args) -> int:
     # is five periods at 1024 Hz.  At 100 us the writer gives the GIL back within a tenth of one.
     sys.setswitchinterval(defn.scheduling.switch_interval_us * 1e-6)
     from rths.cli.common import check_folder
+    from rths.config.multisite import lab_view
 
     run_dir = check_folder(args.run_dir, "--run-dir")   # created when missing
-    if defn.experimental.setup == "can" and args.role in ("emulator", "experimental"):
+    if args.name is not None and args.role == "numerical":
+        raise UserError("--name names a lab (experimental or emulator); the numerical site serves every lab")
+    lab = defn if args.role == "numerical" else lab_view(defn, args.name)
+    if lab.experimental.setup == "can" and args.role in ("emulator", "experimental"):
         from rths.cli.common import check_bus
 
-        check_bus(defn.experimental.bus, "experimental.bus")
+        check_bus(lab.experimental.bus, f"experimental.{args.name}.bus" if args.name else "experimental.bus")
     if args.role == "emulator":
-        return _emulator(defn, run_dir)
+        return _emulator(lab, run_dir, args.name)
     from rths.bus.zenoh import size_runtime
 
     size_runtime(defn.scheduling.zenoh_runtime)   # before the session opens
@@ -108,14 +125,14 @@ def run(args) -> int:
                                start_timeout=args.start_timeout)
     from rths.sites.distributed.experimental import serve_experimental
 
-    return serve_experimental(defn, listen=listen, connect=connect, run_dir=run_dir,
+    return serve_experimental(defn, listen=listen, connect=connect, run_dir=run_dir, name=args.name,
                               spawn_emulator=args.spawn_emulator, start_timeout=args.start_timeout)
 
 
-def _emulator(defn, run_dir: Path | None) -> int:
+def _emulator(defn, run_dir: Path | None, name: str | None = None) -> int:
     """The emulated lab's actuator controllers on the test's bus (what ``rths emulator`` runs), its
     loop at the test's real-time scheduling (what it got: ``emulator.realtime.json`` in the run
-    directory)."""
+    directory, ``emulator.<name>.realtime.json`` for lab ``name`` of several)."""
     import json
     import threading
 
@@ -135,6 +152,6 @@ def _emulator(defn, run_dir: Path | None) -> int:
         spin = (rt.spin_us if grant.policy == "SCHED_FIFO" else defn.experimental.emulator_spin_us) * 1e-6
         print(f"rths site emulator: {grant.policy} {grant.priority}: {grant.why}", file=sys.stderr, flush=True)
         if run_dir is not None:
-            (run_dir / "emulator.realtime.json").write_text(json.dumps(grant.as_dict() | {"spin_us": spin * 1e6}))
+            (run_dir / f"emulator{'' if name is None else '.' + name}.realtime.json").write_text(json.dumps(grant.as_dict() | {"spin_us": spin * 1e6}))
         serve_emulator(defn.experimental.bus, emulator_config(defn), stop=stop, spin=spin)
     return 0

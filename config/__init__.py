@@ -4,4 +4,5 @@
 ``definition``  test definitions: one TOML file says what a hybrid test is, for every site
 ``campaign``    campaign files: the axes of many benchmark runs (``rths campaign`` runs them)
 ``registry``    the structure kinds a definition names, resolved to the plug-ins that serve them
+``multisite``   tests with several experimental sites: the named labs, their ids and the view each lab runs
 """

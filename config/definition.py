@@ -259,6 +259,49 @@ class ExperimentalSection(_Section):
         return v
 
 
+#: a lab's name in a multi-site test: one key-expression chunk and one DNS label (it names the
+#: site's zenoh keys, its files and its certificate)
+_LAB_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_-]{0,31}$")
+
+
+class LabSection(ExperimentalSection):
+    """``[experimental.<name>]``: one lab of a test with several experimental sites.
+
+    Every field of ``[experimental]`` (its setup and bus, its emulator, seed and limits), plus
+    the numerical model's DOFs it drives and, optionally, its own ``controller`` and
+    ``identification`` (default: the test's ``[controller]`` and ``[identification]``).
+    ``interface`` lists the floors (1-based) of a ``vrths`` structure, or the ``[node, dof]``
+    pairs of an OpenSees model, in the order of the lab's actuators.
+    """
+
+    interface: list[int | list[int]] = Field(..., min_length=1, description="the numerical model's DOFs "
+                                             "this lab drives: floors (vrths) or [node, dof] (opensees)")
+    controller: ControllerSection | None = None
+    identification: IdentificationSection | None = None
+
+
+def _move_named(data, fields, where: str):
+    """``data`` with its ``experimental`` table moved to ``labs`` when it holds named labs."""
+    if isinstance(data, dict) and _named_tables(data.get("experimental"), fields, where):
+        data = {**data, "labs": data["experimental"]}
+        del data["experimental"]
+    return data
+
+
+def _named_tables(table, fields, where: str) -> bool:
+    """True when ``table`` holds named sub-tables (``[experimental.A]``) rather than one site's
+    fields; a mix of both is an error that says which form to choose."""
+    if not isinstance(table, dict) or not table:
+        return False
+    named = [k for k, v in table.items() if k not in fields and isinstance(v, dict)]
+    if named and len(named) < len(table):
+        own = ", ".join(sorted(k for k in table if k not in named))
+        raise ValueError(f"{where}: give either one site's fields ({own}) or named sites ([{where}.{named[0]}] ...), "
+                         "not both: "
+                         "with several experimental sites every field goes into the site's own table")
+    return bool(named)
+
+
 class LinkSection(_Section):
     """``[link]``: the time-scale policy of a real-time test and the link between the sites.
 
@@ -303,12 +346,31 @@ class SiteEndpoints(_Section):
 
 
 class SitesSection(_Section):
-    """``[sites]``: endpoints of the sites (defaults: loopback, ports chosen by ``rths run``)."""
+    """``[sites]``: endpoints of the sites (defaults: loopback, ports chosen by ``rths run``); or
+    ``router``: every site connects out to that zenoh router (no site listens)."""
 
     numerical: SiteEndpoints = Field(default_factory=SiteEndpoints)
     experimental: SiteEndpoints = Field(default_factory=SiteEndpoints)
     coordinator: SiteEndpoints = Field(default_factory=lambda: SiteEndpoints(listen=[]))
+    #: ``[sites.experimental.<name>]``: each lab's endpoints in a multi-site test
+    labs: dict[str, SiteEndpoints] = Field(default_factory=dict)
+    router: list[str] | None = Field(None, description="every site connects out to this zenoh router (rths "
+                                        "router, or a zenohd) instead of listening: labs behind firewalls")
     link_timeout_s: float = Field(5.0, gt=0, description="a peer silent this long aborts the test")
+
+    @field_validator("router")
+    @classmethod
+    def _router(cls, v):
+        from rths.bus.zenoh import check_endpoint
+
+        if v is not None and not v:
+            raise ValueError('give the router\'s endpoint, router = ["tcp/HOST:PORT"], or remove router')
+        return None if v is None else [check_endpoint(ep) for ep in v]
+
+    @model_validator(mode="before")
+    @classmethod
+    def _named(cls, data):
+        return _move_named(data, SiteEndpoints.model_fields, "sites.experimental")
 
 
 class SafetySection(_Section):
@@ -431,8 +493,28 @@ class TestDefinition(_Section):
     security: SecuritySection = Field(default_factory=SecuritySection)
     scheduling: RealtimeSection = Field(default_factory=RealtimeSection, alias="realtime")
     semiactive: SemiActiveSection | None = None
+    #: ``[experimental.<name>]``: the labs of a test with several experimental sites (in this
+    #: order their interfaces are the numerical model's actuator DOFs); empty: one site, ``[experimental]``
+    labs: dict[str, LabSection] = Field(default_factory=dict)
     #: the folder relative paths in the file are resolved against (not written back)
     base_dir: str | None = Field(None, exclude=True)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _named_labs(cls, data):
+        return _move_named(data, ExperimentalSection.model_fields, "experimental")
+
+    @model_validator(mode="after")
+    def _labs(self) -> TestDefinition:
+        if not self.labs:
+            if self.sites.labs:
+                raise ValueError(f"sites.experimental.{next(iter(self.sites.labs))}: endpoints of a named lab, but the "
+                                 "test has one experimental site ([experimental]); name its labs [experimental.<name>]")
+            return self
+        from rths.config.multisite import check_labs
+
+        check_labs(self)
+        return self
 
     @model_validator(mode="after")
     def _plugin(self) -> TestDefinition:
@@ -542,12 +624,16 @@ class TestDefinition(_Section):
         return apply_overrides(self, **changes) if changes else self
 
 
+#: the internal fields of named labs, as the user's tables read ([experimental.A], [sites.experimental.A])
+_LAB_LOCS = {"sites.labs.": "sites.experimental.", "labs.": "experimental."}
+
+
 def parse_test(data: dict, source: str = "test definition", base_dir: str | Path | None = None) -> TestDefinition:
     """A :class:`TestDefinition` from a dict; :class:`UserError` names every wrong field."""
     try:
         defn = TestDefinition.model_validate(data)
     except ValidationError as exc:
-        raise UserError(validation_message(exc, source, "examples/vrths_case1.toml")) from None
+        raise UserError(validation_message(exc, source, "examples/vrths_case1.toml", rename=_LAB_LOCS)) from None
     if base_dir is not None:
         defn.base_dir = str(base_dir)
     return defn
@@ -574,8 +660,11 @@ def apply_overrides(defn: TestDefinition, **changes) -> TestDefinition:
     for dotted, value in changes.items():
         if value is None:
             continue
-        section, _, name = dotted.partition(".")
-        data.setdefault(section, {})[name] = value
+        *path, name = dotted.split(".")
+        table = data
+        for part in path:   # "labs.A.bus": a lab's field
+            table = table.setdefault(part, {})
+        table[name] = value
     return parse_test(data, "command line", base_dir=defn.base_dir)
 
 
@@ -596,8 +685,20 @@ def _toml_value(v: Any) -> str:
 def dump_toml(defn: TestDefinition) -> str:
     """The resolved definition as TOML (every field, defaults included; None fields left out)."""
     data = defn.model_dump(by_alias=True, exclude_none=True)
+    labs = data.pop("labs", {})
+    if labs:   # several experimental sites: each its own table, as the user writes them
+        data["experimental"] = labs
+        data["sites"]["experimental"] = data["sites"].pop("labs")
+    else:
+        data["sites"].pop("labs", None)
     out = []
     for section, fields in data.items():
+        if section == "experimental" and labs:
+            for name, lab in fields.items():
+                out.append(f"[experimental.{name}]")
+                out += [f"{k} = {_toml_value(v)}" for k, v in lab.items()]
+                out.append("")
+            continue
         flat = {k: v for k, v in fields.items() if not (isinstance(v, dict)
                                                         and v and all(isinstance(x, dict) for x in v.values()))}
         nested = {k: v for k, v in fields.items() if k not in flat}

@@ -41,17 +41,23 @@ def read_toml_file(path: str | Path, what: str) -> dict:
         raise UserError(f"{p}: not valid TOML: {exc}") from None
 
 
-def validation_message(exc: ValidationError, source: str, example: str) -> str:
+def validation_message(exc: ValidationError, source: str, example: str, rename: dict[str, str] | None = None) -> str:
     """``source: field: what is wrong; ...`` for the first three errors of ``exc``; an unknown
-    field points to the ``example`` file."""
+    field points to the ``example`` file.  ``rename`` maps a location's prefix to what the user
+    wrote (an internal field name to the user's table); a check across fields that names its
+    field itself (``experimental.A.interface: ...``) is not prefixed with ``file``."""
     lines = []
     for err in exc.errors()[:3]:
         where = ".".join(str(p) for p in err["loc"] if _written(p)) or "file"
+        for old, new in (rename or {}).items():
+            if where.startswith(old):
+                where = new + where[len(old):]
+                break
         msg = err["msg"].removeprefix("Value error, ")
         if err["type"] == "extra_forbidden":
             msg = f"unknown field; remove it or check its spelling (see {example})"
         elif err["type"] == "literal_error":
             msg = f"{msg} (got {err.get('input')!r})"
-        lines.append(f"{where}: {msg}")
+        lines.append(msg if where == "file" and "." in msg.split(":", 1)[0] else f"{where}: {msg}")
     more = len(exc.errors()) - 3
     return f"{source}: " + "; ".join(lines) + (f" (and {more} more)" if more > 0 else "")

@@ -111,7 +111,8 @@ class BenchmarkCase:
         return earthquake_load(self.reference.M, self.iota, ag)
 
 
-def vrths_case(n: int, ke: float | None = None) -> BenchmarkCase:
+def vrths_case(n: int, ke: float | None = None, floors: tuple[int, ...] = (0,),
+               added: tuple[int, ...] = ()) -> BenchmarkCase:
     """Build benchmark case ``n`` (1..4) (Silva et al. 2020, §2).
 
     Parameters
@@ -121,6 +122,16 @@ def vrths_case(n: int, ke: float | None = None) -> BenchmarkCase:
     ke : float, optional
         Specimen stiffness in N/m (default the nominal 1.19e6; robustness studies perturb it).
         ``ce = 2 * 0.0097 * sqrt(me * ke)`` follows it.
+    floors : tuple of int
+        The floors (0-based) that carry a specimen, one actuator each, in actuator order: the
+        benchmark's is floor 1, ``(0,)``, part of the frame (the numerical substructure is the
+        frame less it).
+    added : tuple of int
+        Those of ``floors`` whose specimen is *added* to the frame (a test with several labs: a
+        second specimen at floor 2, in its own lab); the structure is then the frame plus them.  The
+        benchmark's frame cannot give a second specimen of the same stiffness out of its own:
+        its condensed stiffness less 1.19e6 N/m at floors 1 and 2 is indefinite (smallest
+        eigenvalue -8.7e4 N/m), a numerical substructure that would be unstable on its own.
 
     Returns
     -------
@@ -138,9 +149,19 @@ def vrths_case(n: int, ke: float | None = None) -> BenchmarkCase:
     reference = LinearStructure(Mr, modal_damping(Mr, Kr, zeta), Kr)
     me = SPECIMEN_ME
     ce = 2 * SPECIMEN_ZETA * math.sqrt(me * ke)
-    partition = split(reference, (0,), [[me]], [[ce]], [[ke]])
+    floors, added = tuple(int(f) for f in floors), tuple(int(f) for f in added)
+    if not set(added) <= set(floors):
+        raise ValueError(f"added floors {added} must be among the specimen floors {floors}")
+    if added:   # the frame with the added specimens is the whole structure
+        extra = np.zeros(3)
+        extra[list(added)] = 1.0
+        frame = reference
+        reference = LinearStructure(frame.M + me * np.diag(extra), frame.C + ce * np.diag(extra),
+                                    frame.K + ke * np.diag(extra))
+    one = np.eye(len(floors))
+    partition = split(reference, floors, me * one, ce * one, ke * one)
     iota = np.ones(3)
-    Bp = earthquake_load(Mr, iota)[:, None]
+    Bp = earthquake_load(reference.M, iota)[:, None]
     for a in (iota, Bp):
         a.setflags(write=False)
     return BenchmarkCase(n, partition, m, zeta, me, ce, ke, iota, Bp)
@@ -167,12 +188,18 @@ def reference_response(case: BenchmarkCase, params, ag: np.ndarray, dt: float) -
 
     The numerical part plus the (possibly perturbed) specimen ``params.me, ce, ke`` (mass,
     damping, stiffness; a :class:`~rths.emulator.transfer_system.ServoHydraulicParams`) at the
-    experimental DOF: for the nominal plant this is the benchmark's reference structure.
+    experimental DOF: for the nominal plant this is the benchmark's reference structure.  With
+    several experimental DOFs (several labs), ``params`` is one plant per DOF, in actuator order.
     """
     part = case.partition
     num = part.numerical
-    g = part.Gamma[:, 0]
-    M = num.M + params.me * np.outer(g, g)
-    C = num.C + params.ce * np.outer(g, g)
-    K = num.K + params.ke * np.outer(g, g)
+    plants = list(params) if isinstance(params, (list, tuple)) else [params] * part.Gamma.shape[1]
+    if len(plants) != part.Gamma.shape[1]:
+        raise ValueError(f"give one plant per experimental DOF: {part.Gamma.shape[1]} DOFs, {len(plants)} plants")
+    M, C, K = num.M.copy(), num.C.copy(), num.K.copy()
+    for i, p in enumerate(plants):
+        gg = np.outer(part.Gamma[:, i], part.Gamma[:, i])
+        M += p.me * gg
+        C += p.ce * gg
+        K += p.ke * gg
     return exact_response(M, C, K, -part.reference.M @ case.iota, ag, dt)

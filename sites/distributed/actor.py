@@ -34,7 +34,7 @@ import zenoh
 
 from rths.bus.messages import EVENT, STATUS, Control, Decoder, Trial, encode_control, encode_daq
 from rths.bus.sequence import SequenceChecker
-from rths.bus.zenoh import Inbox, LivelinessWatch, key
+from rths.bus.zenoh import Inbox, LivelinessWatch, key, lab_stream
 from rths.errors import LinkSilentError, RthsError
 from rths.seams import SupervisedSite
 from rths.sites.loop.hybrid import Lockstep, LoopTiming, Periodic, StepSeries
@@ -118,10 +118,16 @@ class ActorSite:
         Seconds without a trial (lockstep) before the link counts as silent.
     recorder : rths.sites.recording.recorder.Recorder, optional
         Where the site records trial, command, daq, timing and events (never waited on).
+    site : str
+        This site's id: ``experimental``, or ``experimental.<lab>`` in a test with several labs.
+    peers : tuple of str
+        The sites whose departure stops this one: the numerical site, and in a test with several
+        labs every other lab (a fault at any site puts every site's actuators in HOLD).
     """
 
     def __init__(self, session: zenoh.Session, test_id: str, local: SupervisedSite, *, watch: LivelinessWatch,
-                 dt: float, realtime: bool, link_timeout: float = 5.0, recorder=None) -> None:
+                 dt: float, realtime: bool, link_timeout: float = 5.0, recorder=None, site: str = "experimental",
+                 peers: tuple = ("numerical",)) -> None:
         self.session = session
         self.dt = float(dt)
         self.test_id = test_id
@@ -129,15 +135,18 @@ class ActorSite:
         self.watch = watch
         self.link_timeout = float(link_timeout)
         self.recorder = recorder
-        self._pub = session.declare_publisher(key(test_id, "experimental", "daq"),
+        self.site = site
+        self.peers = tuple(peers)
+        self._pub = session.declare_publisher(key(test_id, site, "daq"),
                                               congestion_control=zenoh.CongestionControl.BLOCK,
                                               priority=zenoh.Priority.REAL_TIME, express=True)
-        self._status = session.declare_publisher(key(test_id, "experimental", "status"))
-        self._events = session.declare_publisher(key(test_id, "experimental", "event"))
+        self._status = session.declare_publisher(key(test_id, site, "status"))
+        self._events = session.declare_publisher(key(test_id, site, "event"))
         # real time never waits for the link: poll a FIFO; lockstep waits: in the FIFO's recv() on
         # the loop thread, which zenoh's receiving thread wakes directly
         self.realtime = bool(realtime)
-        self._inbox = Inbox(session, key(test_id, "numerical", "trial"), poll=self.realtime, recv=not self.realtime)
+        self._inbox = Inbox(session, key(test_id, "numerical", lab_stream("trial", site)), poll=self.realtime,
+                            recv=not self.realtime)
         self._commands = Inbox(session, key(test_id, "coordinator", "command"), poll=True)
         self._decode = Decoder("numerical")
         self.stop_reason: str | None = None
@@ -571,15 +580,17 @@ class ActorSite:
                 why = msg.body.get("reason", "")
                 self.stop_reason = f"{msg.body.get('command')} from the coordinator at step {k}: {why}".rstrip(": ")
                 return True
-            if isinstance(msg, Control) and msg.body.get("command") == "inject":   # a dry run's fault
+            if (isinstance(msg, Control) and msg.body.get("command") == "inject"   # a dry run's fault
+                    and msg.body.get("site", self.site) == self.site):
                 from rths.sites.lab.faults import inject_at_site
 
                 inject_at_site(self, msg.body, k)
             data = self._commands.try_get()
         self.watch.update()
-        if "numerical" in self.watch.gone:
-            self.stop_reason = f"the numerical site left (its liveliness token is gone) at step {k}"
-            return True
+        for peer in self.peers:
+            if peer in self.watch.gone:
+                self.stop_reason = f"the {peer} site left (its liveliness token is gone) at step {k}"
+                return True
         return False
 
     # ------------------------------------------------------------------ telling

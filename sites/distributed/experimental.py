@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from rths.bus.messages import COMMAND, STATUS, Control, Decoder, encode_control
-from rths.bus.zenoh import Inbox, LivelinessWatch, key
+from rths.bus.zenoh import Inbox, LivelinessWatch, key, lab_stream
 from rths.config.definition import TestDefinition, digest
 from rths.config.registry import structure_plugin
 from rths.errors import RthsError, UserError
@@ -138,7 +138,14 @@ def check_experimental(defn: TestDefinition, lab: LabLimits | None = None) -> li
     return reasons
 
 
-def prepare_controller(defn: TestDefinition, setup, run_dir: Path | None = None, *, progress=None):
+def model_file(lab: str | None) -> str:
+    """The file a lab writes its identified model to in the run directory (``model.json``, or
+    ``model.<lab>.json`` in a test with several labs)."""
+    return "model.json" if lab is None else f"model.{lab}.json"
+
+
+def prepare_controller(defn: TestDefinition, setup, run_dir: Path | None = None, *, progress=None,
+                       model_name: str = "model.json"):
     """Identify (if the controller or the ``predicted`` policy needs a model and none is given)
     and design the controller; ``progress``: True for a bar, or ``progress(k, n)`` during the
     identification run.
@@ -147,7 +154,7 @@ def prepare_controller(defn: TestDefinition, setup, run_dir: Path | None = None,
     (its controller on the identified transfer system), whatever the controller itself needs.
 
     Returns ``(controller, model_path or None, model or None)``; the identified model is written
-    to ``run_dir/model.json``.
+    to ``run_dir/<model_name>``.
     """
     from rths.controllers.base import CONTROLLERS, design_controller
     from rths.identification.siso import IdentifiedModel
@@ -174,7 +181,7 @@ def prepare_controller(defn: TestDefinition, setup, run_dir: Path | None = None,
                 model.meta["current_A"] = current
                 setup.auxiliary([0.0])   # the test starts with no current
             if run_dir is not None:
-                path = Path(run_dir) / "model.json"
+                path = Path(run_dir) / model_name
                 model.save(path)
     controller = design_controller(c.name, defn.actuator_dt, model=model, options=dict(c.options))
     return controller, path, model
@@ -203,11 +210,16 @@ def supervise(defn: TestDefinition, local):
 
 def serve_experimental(defn: TestDefinition, *, listen: list[str], connect: list[str], run_dir: Path | None = None,
                        lab: LabLimits | None = None, spawn_emulator: bool = False, start_timeout: float = 60.0,
-                       idle_timeout: float = 3600.0) -> int:
+                       idle_timeout: float = 3600.0, name: str | None = None) -> int:
     """``rths site experimental``: join the test, check the proposal, serve the numerical site.
+
+    ``name`` is the lab of a test with several experimental sites (``[experimental.<name>]``):
+    the site then runs that lab's definition (:func:`rths.config.multisite.lab_view`) as site
+    ``experimental.<name>``, and stops when the numerical site or any other lab leaves.
 
     Returns the process exit status: 0 when the test completed, 1 otherwise.
     """
+    from rths.config.multisite import lab_view, site_id, site_ids
     from rths.sites.distributed.actor import ActorSite
     from rths.sites.lab.can_setup import CanSetup
     from rths.sites.loop.hybrid import Periodic
@@ -215,26 +227,28 @@ def serve_experimental(defn: TestDefinition, *, listen: list[str], connect: list
     from rths.sites.loop.multirate import MultiRate
     from rths.sites.loop.scheduling import LoopScheduling, scheduling_plan
 
+    full, defn = defn, lab_view(defn, name)
+    site = site_id(name)
     test_id = defn.test.name
     from rths.sites.distributed.secure import site_session
 
-    session = site_session(defn, "experimental", listen, connect, timeout=start_timeout, peers=0)
-    status = session.declare_publisher(key(test_id, "experimental", "status"))
+    session = site_session(full, site, listen, connect, timeout=start_timeout, peers=0)
+    status = session.declare_publisher(key(test_id, site, "status"))
     commands = Inbox(session, key(test_id, "coordinator", "command"))
-    watch = LivelinessWatch(session, test_id, poll=True)
+    watch = LivelinessWatch(session, test_id, poll=True, sites=("coordinator", "numerical", *site_ids(full)))
     decode = Decoder("coordinator")
     setup = actor = recorder = None
     code = 1
     # link probes are echoed from a callback while the site is idle (never into the real-time loop)
-    probe_pub = session.declare_publisher(key(test_id, "experimental", "probe"))
-    probe_sub = session.declare_subscriber(key(test_id, "numerical", "probe"),
+    probe_pub = session.declare_publisher(key(test_id, site, "probe"))
+    probe_sub = session.declare_subscriber(key(test_id, "numerical", lab_stream("probe", site)),
                                            lambda sample: probe_pub.put(sample.payload.to_bytes()))
     # the token last: a coordinator that sees it must find the subscriptions declared already
     # (declarations reach a peer in order), or its proposal would be lost and the run hang
-    token = session.liveliness().declare_token(key(test_id, "experimental", "alive"))
+    token = session.liveliness().declare_token(key(test_id, site, "alive"))
 
     def say(body: dict) -> None:
-        status.put(encode_control(STATUS, 0, 0, {"site": "experimental", **body}))
+        status.put(encode_control(STATUS, 0, 0, {"site": site, **body}))
 
     try:
         say({"state": "ready"})
@@ -252,16 +266,17 @@ def serve_experimental(defn: TestDefinition, *, listen: list[str], connect: list
             cmd = msg.body.get("command")
             if cmd == "propose":
                 reasons = check_experimental(defn, lab)
-                if msg.body.get("digest") not in (None, digest(defn)):
-                    reasons.append("experimental: the proposed test differs from this site's test definition")
+                if msg.body.get("digest") not in (None, digest(full)):
+                    reasons.append(f"{site}: the proposed test differs from this site's test definition")
                 if not reasons:
                     try:
                         setup = setup or build_setup(defn, spawn_emulator=spawn_emulator)
                         say({"state": "identifying" if defn.controller.model is None else "designing"})
                         controller, model_path, model = prepare_controller(
-                            defn, setup, run_dir, progress=lambda k, n: say({"state": "identifying", "k": k, "n": n}))
+                            defn, setup, run_dir, progress=lambda k, n: say({"state": "identifying", "k": k, "n": n}),
+                            model_name=model_file(name))
                     except (RthsError, ValueError, OSError, TimeoutError) as exc:
-                        reasons.append(f"experimental: {exc}")
+                        reasons.append(f"{site}: {exc}")
                 if reasons:
                     say({"state": "refused", "reasons": reasons})
                     continue
@@ -273,7 +288,7 @@ def serve_experimental(defn: TestDefinition, *, listen: list[str], connect: list
                 if run_dir is not None:
                     from rths.sites.distributed.numerical import open_recorder
 
-                    recorder = open_recorder(defn, run_dir, "experimental")
+                    recorder = open_recorder(full, run_dir, site, lab=name)
                     recorder.log_event("info", "accepted the test: " + "; ".join(
                         f"{k} {v}" for k, v in (("controller", defn.controller.name),
                                                 ("model", model_path)) if v), name="life-cycle")
@@ -282,7 +297,8 @@ def serve_experimental(defn: TestDefinition, *, listen: list[str], connect: list
                         setup.master.frame_hook = (lambda d, cob, data, k:
                                                    recorder.log_can(k - 1, (k - 1) * dt_act, cob, data, d))  # noqa: B023 - called within this iteration
                 actor = ActorSite(session, test_id, local, watch=watch, dt=defn.dt, realtime=defn.realtime,
-                                  link_timeout=defn.sites.link_timeout_s, recorder=recorder)
+                                  link_timeout=defn.sites.link_timeout_s, recorder=recorder, site=site,
+                                  peers=("numerical",) + tuple(s for s in site_ids(full) if s != site))
                 if isinstance(local, MultiRate):   # late-data transitions to the events stream
                     local.set_on_event(actor._late_event)
                 info = {"state": "accepted", "controller": defn.controller.name,

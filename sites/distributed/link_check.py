@@ -15,7 +15,8 @@ import math
 from rths.config.definition import TestDefinition
 from rths.config.registry import structure_plugin
 
-__all__ = ["lab_margin", "policy_parameters", "identified_model"]
+__all__ = ["lab_margin", "lab_response", "coupled_lab_margins", "multisite_advice", "policy_parameters",
+           "identified_model"]
 
 _MODEL_FIELDS = {"num", "den", "delay_s", "specimen", "band_hz", "noise_rms", "dt", "meta"}
 
@@ -29,26 +30,56 @@ def identified_model(data: dict | None):
     return IdentifiedModel(**{k: v for k, v in data.items() if k in _MODEL_FIELDS})
 
 
-def lab_margin(defn: TestDefinition, model_info: dict | None):
-    """The critical round-trip delay of the test's partition with its controller and plant model.
+def lab_response(defn: TestDefinition, model_info: dict | None):
+    """What a lab returns per metre of target (:class:`rths.analysis.stability.LabModel`): its
+    controller, designed as the lab designs it, on the plant model the lab identified.
 
-    Without an identified model (a controller that needs none) the benchmark's nominal plant
-    stands in for the lab.
+    ``defn`` is the definition the lab runs (:func:`rths.config.multisite.lab_view`).  Without an
+    identified model (a controller that needs none) the lab's emulated plant stands in.
     """
     import copy
 
-    from rths.analysis.stability import partition_margin, sampled_lab
+    from rths.analysis.stability import sampled_lab
     from rths.controllers.base import design_controller
     from rths.emulator.transfer_system import LinearTransferSystem
     from rths.sites.loop.timescale import ModelPlant
-    from rths.structures.benchmark import vrths_case
 
     dt = defn.actuator_dt
     model = identified_model((model_info or {}).get("data"))
     c = defn.controller
     controller = design_controller(c.name, dt, model=model, options=dict(c.options))
     plant = ModelPlant(model, dt) if model is not None else LinearTransferSystem(defn.plant(), dt)
-    lab = sampled_lab(copy.deepcopy(controller), plant)
+    return sampled_lab(copy.deepcopy(controller), plant)
+
+
+def coupled_lab_margins(defn: TestDefinition, models: dict[str, dict | None], round_trips: dict[str, float] | None = None):
+    """Every interface's critical round trip in a test with several labs, from the coupled model:
+    the numerical substructure with all its interfaces and every lab's identified model
+    (:func:`rths.analysis.coupled.coupled_margins`; ``models`` and ``round_trips`` by site id)."""
+    from rths.analysis.coupled import coupled_margins
+    from rths.config.multisite import lab_views, vrths_partition
+
+    if defn.structure.kind != "vrths":
+        raise RuntimeError(f"the coupled critical delay is computed for the benchmark frame (structure.kind = "
+                           f"\"vrths\"); run a {defn.structure.kind} test with several labs in lockstep")
+    views = lab_views(defn)
+    labs = {site: lab_response(view, models.get(site)) for site, view in views.items()}
+    bc = vrths_partition(defn)
+    dts = {view.actuator_dt for view in views.values()}
+    return coupled_margins(bc.numerical, bc.Gamma, labs, dt=min(dts), round_trips=round_trips)
+
+
+def lab_margin(defn: TestDefinition, model_info: dict | None):
+    """The critical round-trip delay of the test's partition with its controller and plant model.
+
+    Without an identified model (a controller that needs none) the benchmark's nominal plant
+    stands in for the lab.
+    """
+    from rths.analysis.stability import partition_margin
+    from rths.structures.benchmark import vrths_case
+
+    dt = defn.actuator_dt
+    lab = lab_response(defn, model_info)
     plugin = structure_plugin(defn.structure.kind)
     if plugin is not None:   # a plug-in's structure (the MR damper's building, the damper in its first storey)
         structure, gamma = plugin.partition(defn)
@@ -77,3 +108,38 @@ def policy_parameters(defn: TestDefinition, stats) -> dict:
         out["pace"] = link.pace or continuous_pace(stats.p99_s, defn.dt, defn.actuator_dt, link.extrapolation_limit)
         out["step_s"] = defn.dt
     return out
+
+
+def multisite_advice(margins, links: dict, *, safety_s: float = 0.0, step_s: float | None = None,
+                     extrapolation_limit: float = 0.6):
+    """The pre-test check's advice for several links (``links``: ``{site: LinkStats}``).
+
+    Real time is admissible when the partition, with every link at its measured p99 round trip,
+    stays stable as all of them grow in proportion beyond it (the longest link's margin, with
+    ``safety_s``): a delay at any interface destabilises the whole partition.  The advice names
+    each link's own critical round trip and the policies that would work.
+    """
+    import dataclasses
+
+    from rths.analysis.stability import recommend_policy
+
+    worst = max(links, key=lambda site: links[site].p99_s)
+    advice = recommend_policy(margins.measured, links[worst], safety_s=safety_s, step_s=step_s,
+                              extrapolation_limit=extrapolation_limit)
+
+    def ms(m):
+        return f"{m.link_delay_s * 1e3:.1f} ms" if math.isfinite(m.link_delay_s) else "no delay"
+
+    rtts = ", ".join(f"{site} p99 {s.p99_s * 1e3:.2f} ms" for site, s in links.items())
+    if not margins.uniform.stable_at_zero:
+        where = ("the partition is unstable even without the links (every lab's controller on its identified "
+                 "plant, coupled through the structure)")
+    else:
+        where = (f"every link alike goes unstable at {ms(margins.uniform)} of round trip, "
+                 + ", ".join(f"link {site} alone at {ms(m)}" for site, m in margins.alone.items()))
+    head, _, rest = advice.text.partition(": ")
+    _, _, policies = rest.partition("; policies that would work: ")
+    measured = (f"with the links as measured ({rtts}) the margin is {advice.margin_s * 1e3:+.1f} ms"
+                if math.isfinite(advice.margin_s) else f"the links as measured: {rtts}")
+    text = f"{head}: {where}; {measured}" + (f"; policies that would work: {policies}" if policies else "")
+    return dataclasses.replace(advice, text=text)

@@ -20,13 +20,14 @@ from pathlib import Path
 import numpy as np
 
 from rths.bus.messages import COMMAND, STATUS, Control, Decoder, encode_control
-from rths.bus.zenoh import Inbox, LivelinessWatch, key
+from rths.bus.zenoh import Inbox, LivelinessWatch, key, lab_stream
 from rths.config.definition import TestDefinition, digest
+from rths.config.multisite import floors, interface_columns, lab_names, lab_view, site_id, site_ids, vrths_partition
 from rths.config.registry import structure_plugin
 from rths.errors import LinkSilentError, UserError
 from rths.seams import NumericalSubstructure
 from rths.sites.distributed.secure import security_report
-from rths.sites.loop.hybrid import HybridResult, Lockstep, run_hybrid
+from rths.sites.loop.hybrid import HybridResult, Lockstep, Periodic, run_hybrid
 from rths.sites.loop.scheduling import LoopScheduling, scheduling_plan
 
 __all__ = ["NumericalModel", "build_numerical", "load_ground_motion", "serve_numerical"]
@@ -100,11 +101,26 @@ def k_exp(defn: TestDefinition, model_data: dict | None) -> tuple[float, str]:
     return float(k), f"the identified specimen stiffness {float(k):.4g} N/m carries the force across each step"
 
 
-def build_numerical(defn: TestDefinition, k_exp: float = 0.0) -> NumericalModel:
+def labs_k_exp(defn: TestDefinition, models: dict) -> tuple[float | list[float], str]:
+    """:func:`k_exp` of every lab from ``{site id: its identified model's data}``: one lab's
+    stiffness, or with several labs one per interface column (each lab's at its own columns)."""
+    if not defn.labs:
+        return k_exp(defn, models.get("experimental"))
+    per_column: list[float] = []
+    why = []
+    for lab, cols in interface_columns(defn).items():
+        k, reason = k_exp(lab_view(defn, lab), models.get(site_id(lab)))
+        per_column += [k] * len(cols)
+        why.append(f"{site_id(lab)}: {reason}")
+    return per_column, "; ".join(why)
+
+
+def build_numerical(defn: TestDefinition, k_exp: float | list[float] = 0.0) -> NumericalModel:
     """The numerical substructure a test definition describes (``UserError`` if it cannot be built).
 
     ``k_exp``: the experimental substructure's stiffness at the interface (N/m) for the
-    integrator's operator splitting (:func:`k_exp`); 0 holds the measured force over each step.
+    integrator's operator splitting (:func:`k_exp`), or one per interface column with several
+    labs (:func:`labs_k_exp`); 0 holds the measured force over each step.
     """
     from rths.structures.benchmark import reference_response, vrths_case
     from rths.structures.integrators import make_integrator
@@ -116,26 +132,34 @@ def build_numerical(defn: TestDefinition, k_exp: float = 0.0) -> NumericalModel:
         return plugin.numerical(defn)
     ag = load_ground_motion(defn)
     dt = defn.dt
+    # the specimen of each lab (one per interface, in order): a one-site test has one
+    plants = [lab_view(defn, lab).plant() for lab in lab_names(defn)]
+    labs = f", {len(plants)} labs" if defn.labs else ""
     if st.kind == "opensees":
         from rths.structures.opensees_spec import opensees_substructure
 
         spec = st.model_dump(by_alias=True, exclude_none=True)
-        plant = defn.plant()
-        sub = opensees_substructure(spec, Path(defn.base_dir or "."), ag, dt, interface_mass=plant.me)
+        if defn.labs:   # the labs' interfaces, in order
+            spec["interface"] = [dof for lab in defn.labs.values() for dof in lab.interface]
+        me = plants[0].me if len(plants) == 1 else np.array([p.me for p in plants])
+        sub = opensees_substructure(spec, Path(defn.base_dir or "."), ag, dt, interface_mass=me)
         # a model of a benchmark case is judged against that case's reference response
-        x_ref = reference_response(vrths_case(st.case), plant, ag, dt) if "case" in st.model_fields_set else None
-        return NumericalModel(sub, x_ref, f"OpenSees model {st.opensees}, {ag.size} steps")
-    bc = vrths_case(st.case)
+        x_ref = (reference_response(vrths_case(st.case), plants[0], ag, dt)
+                 if "case" in st.model_fields_set and not defn.labs else None)
+        return NumericalModel(sub, x_ref, f"OpenSees model {st.opensees}{labs}, {ag.size} steps")
+    bc = vrths_partition(defn)
     part = bc.partition
     num = part.numerical
     name, params = integrator_spec(defn, num.M, num.C, num.K)
-    if k_exp:
-        params = {**params, "K_exp": part.Gamma @ (float(k_exp) * part.Gamma.T)}
+    k_col = np.broadcast_to(np.asarray(k_exp, dtype=float), (part.Gamma.shape[1],))
+    if np.any(k_col):   # (one value: the same K_exp as k * Gamma Gamma^T, to the bit)
+        params = {**params, "K_exp": part.Gamma @ (k_col[:, None] * part.Gamma.T)}
     integ = make_integrator(name, num.M, num.C, num.K, dt, **params)
     load = np.outer(ag, -part.reference.M @ bc.iota)
-    x_ref = reference_response(bc, defn.plant(), ag, dt)
+    x_ref = reference_response(bc, plants if defn.labs else plants[0], ag, dt)
+    where = (", specimens at floors " + ", ".join(str(f + 1) for f in floors(defn))) if defn.labs else ""
     return NumericalModel(IntegratedSubstructure(integ, load, part.Gamma), x_ref,
-                          f"vRTHS case {st.case}, {name} at {defn.rate_hz:g} Hz, {ag.size} steps")
+                          f"vRTHS case {st.case}{where}, {name} at {defn.rate_hz:g} Hz, {ag.size} steps")
 
 
 def check_numerical(defn: TestDefinition) -> tuple[NumericalModel | None, list[str]]:
@@ -146,8 +170,18 @@ def check_numerical(defn: TestDefinition) -> tuple[NumericalModel | None, list[s
         return None, [f"numerical: {exc}"]
 
 
-def criteria(defn: TestDefinition, model: NumericalModel, run: HybridResult) -> dict:  # noqa: ARG001 - the caller's signature
-    """The benchmark criteria of a run at the numerical site (``J2_floor`` comes from the lab)."""
+def criteria(defn: TestDefinition, model: NumericalModel, run: HybridResult) -> dict:
+    """The benchmark criteria of a run at the numerical site (``J2_floor`` comes from the lab).
+
+    With several labs: each interface's, and the whole test's from them
+    (:func:`rths.analysis.criteria.combine_interfaces`).
+    """
+    if defn.labs:
+        from rths.analysis.criteria import combine_interfaces
+
+        cols = interface_columns(defn)
+        return combine_interfaces({name: criteria(lab_view(defn, name), model, column_run(run, cols[name][0]))
+                                   for name in defn.labs})
     if model.x_reference is None:
         from rths.analysis.criteria import nrms, peak_error, tracking_delay
 
@@ -158,6 +192,17 @@ def criteria(defn: TestDefinition, model: NumericalModel, run: HybridResult) -> 
             out.update(model.extra_criteria(run))
         return out
     return run.criteria(model.x_reference, run.sensor_error)
+
+
+def column_run(run: HybridResult, i: int) -> HybridResult:
+    """The record of one interface (actuator column ``i``) of a multi-interface run."""
+    import dataclasses
+
+    def col(a):
+        return None if a is None else np.asarray(a)[:, i]
+
+    return dataclasses.replace(run, xd=col(run.xd), xm=col(run.xm), fm=col(run.fm), u=col(run.u),
+                               true_x=col(run.true_x), true_f=col(run.true_f))
 
 
 class _Commands:
@@ -205,7 +250,7 @@ def serve_numerical(defn: TestDefinition, *, listen: list[str], connect: list[st
     # the token last: a coordinator that sees it must find the command subscription declared
     # already (declarations reach a peer in order), or its proposal would be lost and the run hang
     token = session.liveliness().declare_token(key(test_id, "numerical", "alive"))
-    watch = LivelinessWatch(session, test_id)
+    watch = LivelinessWatch(session, test_id, sites=("coordinator", *site_ids(defn)))
     model = None
     code = 1
     recorder = None
@@ -232,13 +277,18 @@ def serve_numerical(defn: TestDefinition, *, listen: list[str], connect: list[st
                 if reasons:
                     say({"state": "refused", "reasons": reasons})
                 else:
+                    if run_dir is not None and recorder is None:
+                        # opened now, not at start: its writer process takes a second or two to come
+                        # up on a loaded machine, and under ``predicted`` the clocks start at an agreed
+                        # time a few seconds after the start command
+                        recorder = open_recorder(defn, run_dir, "numerical", model)
                     say({"state": "accepted", "n_steps": model.n_steps, "dt": defn.dt,
                          "n_actuators": model.substructure.n_actuators, "structure": model.description})
-            elif cmd == "probe":
-                say({"state": "probed", **probe_link(session, defn.test.name, int(msg.body.get("count", 200)))})
+            elif cmd == "probe":   # every link in turn (a test with several labs reports each)
+                count = int(msg.body.get("count", 200))
+                links = {site: probe_link(session, defn.test.name, count, site=site) for site in site_ids(defn)}
+                say({"state": "probed", **(links["experimental"] if not defn.labs else {"links": links})})
             elif cmd == "start" and model is not None:
-                if run_dir is not None:
-                    recorder = open_recorder(defn, run_dir, "numerical", model)
                 code = _run(defn, model, session, watch, commands, say, recorder, msg.body)
                 _await_exit(commands, watch)
                 break
@@ -270,8 +320,9 @@ def _await_exit(commands: _Commands, watch: LivelinessWatch, timeout: float = 10
             return
 
 
-def open_recorder(defn, run_dir: Path, site: str, model=None):
-    """The site's recorder of a test (``run_dir/SITE.mcap``), with the resolved definition as metadata."""
+def open_recorder(defn, run_dir: Path, site: str, model=None, lab: str | None = None):
+    """The site's recorder (``<site>.mcap``); a lab of a multi-site test says which in its
+    ``rths.site`` metadata (``lab``, and the numerical model's actuator ``columns`` it drives)."""
     import os
 
     from rths.config.definition import dump_toml
@@ -280,14 +331,18 @@ def open_recorder(defn, run_dir: Path, site: str, model=None):
     # the encoding and writing run in a child process: none of it competes with the loop for the
     # interpreter (bench/recorder_cost.py); RTHS_RECORDER=thread keeps them in a thread of the site
     design = Recorder if os.environ.get("RTHS_RECORDER") == "thread" else ProcessRecorder
+    meta = None
+    if lab is not None:
+        meta = {"lab": lab, "columns": ",".join(str(c) for c in interface_columns(defn)[lab])}
     rec = design(Path(run_dir) / f"{site}.mcap", site, dt=defn.dt,
-                   n_actuators=model.substructure.n_actuators if model else 1, overwrite=True)
+                 n_actuators=model.substructure.n_actuators if model else 1, overwrite=True, metadata=meta)
     rec.write_metadata("rths.test", {"toml": dump_toml(defn), "digest": digest(defn)})
     return rec
 
 
-def probe_link(session, test_id: str, count: int, spacing: float = 0.005, *, budget: float = 30.0) -> dict:
-    """Round trips to the experimental site (its echo of PROBE messages), before the test.
+def probe_link(session, test_id: str, count: int, spacing: float = 0.005, *, budget: float = 30.0,
+               site: str = "experimental") -> dict:
+    """Round trips to an experimental site (its echo of PROBE messages), before the test.
 
     First the echo path is confirmed (probes every 50 ms until one comes back: the subscriptions
     take a moment to reach the peers); then ``count`` probes, one in flight at a time, ``spacing``
@@ -297,9 +352,9 @@ def probe_link(session, test_id: str, count: int, spacing: float = 0.005, *, bud
     from rths.analysis.stability import link_stats
     from rths.bus.messages import Probe, encode_probe
 
-    pub = session.declare_publisher(key(test_id, "numerical", "probe"))
-    echo = Inbox(session, key(test_id, "experimental", "probe"))
-    decode = Decoder("experimental")
+    pub = session.declare_publisher(key(test_id, "numerical", lab_stream("probe", site)))
+    echo = Inbox(session, key(test_id, site, "probe"))
+    decode = Decoder(site)
     rtt, lost = [], 0
 
     def one(i: int, timeout: float) -> float | None:
@@ -340,18 +395,28 @@ def probe_link(session, test_id: str, count: int, spacing: float = 0.005, *, bud
 
 def _run(defn, model: NumericalModel, session, watch, commands: _Commands, say, recorder, start: dict) -> int:
     from rths.sites.distributed.shadow import Aborted, ShadowSite
+    from rths.sites.loop.composite import CompositeSite
 
-    splitting, why_split = k_exp(defn, start.get("model"))
-    if splitting:   # the integrator built again with the lab's specimen stiffness
+    splitting, why_split = labs_k_exp(defn, start.get("models") or {"experimental": start.get("model")})
+    if np.any(splitting):   # the integrator built again with the labs' specimen stiffness
         model = build_numerical(defn, splitting)
     sub = model.substructure
     policy = start.get("policy", {}).get("name", "lockstep")
-    shadow = ShadowSite(session, defn.test.name, sub.n_actuators, watch=watch,
-                        link_timeout=defn.sites.link_timeout_s + (1.0 if defn.realtime else 5.0),
-                        abort=commands.abort)
+    columns = interface_columns(defn)
+    # one shadow per lab; several labs are one composite site behind the loop's seam
+    shadows = {lab: ShadowSite(session, defn.test.name, len(columns[lab]), watch=watch,
+                               link_timeout=defn.sites.link_timeout_s + (1.0 if defn.realtime else 5.0),
+                               abort=commands.abort, site=site_id(lab)) for lab in lab_names(defn)}
+    shadow = shadows[None] if None in shadows else CompositeSite(shadows, columns)
     site, clock = shadow, Lockstep()
     if policy == "predicted":
-        site, clock = _predicted_site(defn, shadow, start, sub.n_steps)
+        models = start.get("models") or {"experimental": start.get("model")}
+        predicted = {lab: _predicted_site(lab_view(defn, lab), shadows[lab], models[site_id(lab)], sub.n_steps)
+                     for lab in lab_names(defn)}
+        site = predicted[None] if None in predicted else CompositeSite(predicted, columns)
+        # paced by sleeping (a late wake-up is absorbed by the lab's playout delay): never spins; behind,
+        # it catches up rather than drift behind the lab's clock
+        clock = Periodic(defn.dt, spin=0.0, catch_up=True, start_at=start["policy"]["t0"])
     last = [time.monotonic()]
 
     def progress(k: int, total: int) -> None:
@@ -389,10 +454,14 @@ def _run(defn, model: NumericalModel, session, watch, commands: _Commands, say, 
             body["outcome"], body["reason"] = "aborted", commands.abort_reason or run.void_reason
         body["steps"] = run.steps
         body["criteria"] = criteria(defn, model, run) if body["outcome"] != "aborted" else {}
-        body["predicted_steps"] = shadow.predicted_steps
-        body["late_daq"] = shadow.late_steps
+        body["predicted_steps"] = sum(sh.predicted_steps for sh in shadows.values())
+        body["late_daq"] = sum(sh.late_steps for sh in shadows.values())
         if site is not shadow:
-            body["smith_model_error"] = site.smith.model_error
+            errors = {site_id(lab): p.smith.model_error for lab, p in predicted.items()}
+            known = [e for e in errors.values() if isinstance(e, float) and e == e]
+            body["smith_model_error"] = errors["experimental"] if None in predicted else max(known, default=None)
+            if defn.labs:
+                body["smith_model_errors"] = errors
         if recorder is not None:
             recorder.write_metadata("rths.outcome", {"void": bool(run.void), "void_reason": run.void_reason or ""})
     if recorder is not None:   # a full queue is counted and reported, never silent
@@ -402,22 +471,19 @@ def _run(defn, model: NumericalModel, session, watch, commands: _Commands, say, 
     return 0 if body["outcome"] == "completed" else 1
 
 
-def _predicted_site(defn, shadow, start: dict, n_steps: int):
-    """The Smith predictor's site and the sleeping real-time clock of the ``predicted`` policy."""
+def _predicted_site(defn, shadow, model_data: dict, n_steps: int):
+    """The Smith predictor's site of one lab (``defn`` the definition the lab runs) under the
+    ``predicted`` policy: its controller on the model it identified."""
     from rths.controllers.base import design_controller
     from rths.identification.siso import IdentifiedModel
     from rths.sites.distributed.predicted import PredictedSite
-    from rths.sites.loop.hybrid import Periodic
     from rths.sites.loop.timescale import ModelLab
 
     fields = {"num", "den", "delay_s", "specimen", "band_hz", "noise_rms", "dt", "meta"}
-    lab_model = IdentifiedModel(**{k: v for k, v in start["model"].items() if k in fields})
+    lab_model = IdentifiedModel(**{k: v for k, v in model_data.items() if k in fields})
     c = defn.controller
     controller = design_controller(c.name, defn.dt, model=lab_model, options=dict(c.options))
-    # paced by sleeping (a late wake-up is absorbed by the lab's playout delay): never spins; behind,
-    # it catches up rather than drift behind the lab's clock
-    return (PredictedSite(shadow, ModelLab(controller, lab_model, defn.dt), n_steps),
-            Periodic(defn.dt, spin=0.0, catch_up=True, start_at=start["policy"]["t0"]))
+    return PredictedSite(shadow, ModelLab(controller, lab_model, defn.dt), n_steps)
 
 
 def _recorder_hook(recorder, model: NumericalModel, dt: float, commands=None):

@@ -6,7 +6,8 @@ the test's access control (:func:`rths.bus.security.security_config`): it presen
 certificate, trusts only the test's CA, accepts publications only from the peer whose certificate
 names the site that owns the key, and listens and connects on ``tls/`` endpoints only.  A peer
 refused at the handshake leaves zenoh with an empty session: :func:`site_session` then fails at
-start, naming the endpoints (:func:`rths.bus.zenoh.open_session` counts the peers).
+start, naming the endpoints (:func:`rths.bus.zenoh.open_session` counts the peers).  Through a
+router (``[sites] router``) every site connects out to it as a client.
 
 What a site refuses is logged and counted (:mod:`rths.bus.zenoh_log`): the process routes zenoh's
 log into its own (``rths site`` installs :class:`~rths.bus.zenoh_log.ZenohLog` first thing), a
@@ -30,7 +31,13 @@ _WATCHES: list = []
 def session_extra(defn, site: str) -> dict | None:
     """The configuration fragment of ``site`` for this test: its credentials (``[security]``)
     and the transport (``[realtime] zenoh_lowlatency``: zenoh's low-latency unicast transport,
-    which every peer of the test must run, with QoS off); None when there is neither."""
+    which every peer of the test must run, with QoS off); None when there is neither.
+
+    ``site`` is ``numerical``, ``coordinator``, a lab (``experimental`` or ``experimental.<lab>``,
+    whose certificate is ``experimental-<lab>``) or ``router``.  Through a router the sites carry
+    their certificates and the router the test's access rules (it enforces them on every
+    site's link, :func:`rths.bus.security.security_config`).
+    """
     extra: dict = {}
     if defn.scheduling.zenoh_lowlatency:
         # as paths: merged with the security configuration's own transport/link keys, not over them
@@ -38,13 +45,18 @@ def session_extra(defn, site: str) -> dict | None:
     certs = defn.path(defn.security.certs)
     if certs is None:
         return extra or None
-    from rths.bus.security import security_config
+    from rths.bus.security import common_name, security_config, site_reads
+    from rths.config.multisite import site_ids
 
-    site_dir = Path(certs) / site
+    name = common_name(site)
+    site_dir = Path(certs) / name
     if not site_dir.is_dir():
         raise UserError(f"security.certs: no directory {site_dir} for the {site} site; run "
-                        f"`rths certs --test {defn.test.name} --out {certs}` (or copy {site}/ from the issuer)")
-    return {**security_config(site_dir, defn.test.name, site=site), **extra}
+                        f"`rths certs --test {defn.test.name} --sites {name} --out {certs}` (or copy {name}/ from "
+                        "the issuer)")
+    routed = bool(defn.sites.router)
+    return {**security_config(site_dir, defn.test.name, site=name, reads=site_reads(site_ids(defn)),
+                              access=(site == "router") or not routed), **extra}
 
 
 def tls_endpoints(endpoints: list[str]) -> list[str]:
@@ -53,17 +65,25 @@ def tls_endpoints(endpoints: list[str]) -> list[str]:
 
 
 def site_session(defn, site: str, listen: list[str], connect: list[str], **kw):
-    """Open ``site``'s session (:func:`rths.bus.zenoh.open_session`), secured when the test says so."""
+    """Open ``site``'s session (:func:`rths.bus.zenoh.open_session`), secured when the test says so.
+
+    With ``[sites] router`` the site connects out to the router as a client (it listens on
+    nothing: a lab behind a firewall accepts no inbound connection) instead of ``listen`` and
+    ``connect``.
+    """
     from rths.bus.zenoh import open_session
 
     extra = session_extra(defn, site)
+    if defn.sites.router:
+        listen, connect = [], list(defn.sites.router)
+        kw = {**kw, "mode": "client", "peers": None}
     if defn.security.certs:
         plain = [ep for ep in list(listen) + list(connect) if not ep.startswith(("tls/", "quic/"))]
         if plain:
             raise UserError(f"security.certs is set but the {site} site has plain endpoints {', '.join(plain)}: "
                             "use tls/HOST:PORT in [sites] (or --listen/--connect)")
     session = open_session(listen, connect, extra=extra, **kw)
-    if extra is not None:
+    if extra is not None and "access_control" in extra:   # a router's client carries no rules to watch
         from rths.bus.zenoh_log import LinkWatch
 
         names = [name for subject in extra["access_control"]["subjects"] for name in subject["cert_common_names"]]

@@ -20,7 +20,7 @@ import zenoh
 
 from rths.bus.messages import Daq, Decoder, encode_trial
 from rths.bus.sequence import SequenceChecker
-from rths.bus.zenoh import Inbox, LivelinessWatch, key
+from rths.bus.zenoh import Inbox, LivelinessWatch, key, lab_stream
 from rths.errors import LinkSilentError
 from rths.seams import NO_DEADLINE
 
@@ -49,21 +49,25 @@ class ShadowSite:
         Seconds without the awaited measurement before the link counts as silent.
     abort : threading.Event, optional
         Set (with :attr:`abort_reason`) when the coordinator aborts.
+    site : str
+        The experimental site's id: ``experimental``, or ``experimental.<lab>`` in a test with
+        several labs (its keys, and its name in every message about it).
     """
 
     def __init__(self, session: zenoh.Session, test_id: str, n_actuators: int, *, watch: LivelinessWatch,
-                 link_timeout: float = 5.0, abort: threading.Event | None = None) -> None:
+                 link_timeout: float = 5.0, abort: threading.Event | None = None, site: str = "experimental") -> None:
         self.n_actuators = int(n_actuators)
-        self._pub = session.declare_publisher(key(test_id, "numerical", "trial"),
+        self.site = site
+        self._pub = session.declare_publisher(key(test_id, "numerical", lab_stream("trial", site)),
                                               congestion_control=zenoh.CongestionControl.BLOCK,
                                               priority=zenoh.Priority.REAL_TIME, express=True)
         # the loop thread itself waits in the handler: zenoh's receiving thread wakes it directly
-        self._daq = Inbox(session, key(test_id, "experimental", "daq"), recv=True)
+        self._daq = Inbox(session, key(test_id, site, "daq"), recv=True)
         self._watch = watch
         self.link_timeout = float(link_timeout)
         self.abort = abort or threading.Event()
         self.abort_reason = "aborted by the coordinator"
-        self._decode = Decoder("experimental")
+        self._decode = Decoder(site)
         self.sequence = SequenceChecker(bits=32)
         self.reset()
 
@@ -103,7 +107,7 @@ class ShadowSite:
         self.late_steps += msg.late
         if msg.void:
             self.void = True
-            self.void_reason = self.void_reason or f"the experimental site stopped the test at step {k}"
+            self.void_reason = self.void_reason or f"the {self.site} site stopped the test at step {k}"
         return conv(msg.xm), conv(msg.fm)
 
     def truth(self):
@@ -124,8 +128,8 @@ class ShadowSite:
         if self.abort.is_set():
             raise Aborted(self.abort_reason)
         self._watch.update()
-        if "experimental" in self._watch.gone:
-            raise LinkSilentError(f"the experimental site left (its liveliness token is gone) at step {k}")
+        if self.site in self._watch.gone:
+            raise LinkSilentError(f"the {self.site} site left (its liveliness token is gone) at step {k}")
 
     def close(self) -> None:
         self._daq.close()
@@ -156,11 +160,11 @@ class ShadowSite:
             if self.abort.is_set():
                 raise Aborted(self.abort_reason)
             self._watch.update()
-            if "experimental" in self._watch.gone:
-                raise LinkSilentError(f"the experimental site left (its liveliness token is gone) at step {k}")
+            if self.site in self._watch.gone:
+                raise LinkSilentError(f"the {self.site} site left (its liveliness token is gone) at step {k}")
             now = time.monotonic()
             if now >= end:
                 if now >= silent:
-                    raise LinkSilentError(f"no measurement of step {k} from the experimental site for "
+                    raise LinkSilentError(f"no measurement of step {k} from the {self.site} site for "
                                           f"{self.link_timeout:g} s: the link is silent")
                 raise TimeoutError(f"the measurement of step {k} missed its deadline")

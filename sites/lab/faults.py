@@ -27,6 +27,10 @@ scenario            what is done, ``SECONDS`` after the test started running
                     hybrid loop diverges and the energy indicator must stop it
 ==================  ===============================================================================
 
+In a test with several labs each scenario but ``kill:numerical`` and ``stop:numerical`` names the
+lab it strikes: ``kill:experimental.B``, ``stop:emulator.B``, ``cut:link:B`` (the link between the
+numerical site and lab B), ``can:drop:B`` (lab B's bus), ``diverge:B``, ``kill:recorder:B``.
+
 Each site's recorder is a child process of the site (:class:`rths.sites.recording.recorder.ProcessRecorder`):
 ``kill:recorder`` and ``stop:recorder`` signal it (a coordinator ``inject`` command the
 experimental site carries out, since only the site knows its child).  Each site watches its recorder
@@ -76,11 +80,12 @@ DIVERGE_DELAY_S = 0.025
 
 @dataclass(frozen=True)
 class Injection:
-    """One scenario at a time after the start of the run (s)."""
+    """One scenario at a time after the start of the run (s), at one lab of a test with several."""
 
     scenario: str
     at_s: float
     duration_s: float | None = None   # cut:link, spike:link: how long (default CUT_S, SPIKE_S)
+    lab: str | None = None            # the lab it strikes (experimental.<lab>, its emulator, link, bus)
 
     @property
     def kind(self) -> str:
@@ -90,18 +95,41 @@ class Injection:
     def target(self) -> str:
         return self.scenario.partition(":")[2]
 
+    @property
+    def name(self) -> str:
+        """The scenario as the user wrote it, with its lab (``kill:experimental.B``, ``can:drop:B``)."""
+        if self.lab is None:
+            return self.scenario
+        return f"{self.scenario}.{self.lab}" if self.kind in ("kill", "stop") and self.target != "recorder" \
+            else f"{self.scenario}:{self.lab}"
+
+
+def _split_lab(scenario: str) -> tuple[str, str | None]:
+    """``kill:experimental.B`` -> (``kill:experimental``, ``B``); ``can:drop:B`` -> (``can:drop``, ``B``)."""
+    if scenario in SCENARIOS:
+        return scenario, None
+    for base in sorted(SCENARIOS, key=len, reverse=True):
+        rest = scenario[len(base):]
+        if scenario.startswith(base) and rest[:1] in (".", ":") and len(rest) > 1 and base != "kill:numerical" \
+                and base != "stop:numerical":
+            return base, rest[1:]
+    return scenario, None
+
 
 def parse_injection(text: str) -> Injection:
-    """``SCENARIO@SECONDS[/DURATION]`` (``kill:numerical@2.5``, ``spike:link@30/20ms``).
+    """``SCENARIO[LAB]@SECONDS[/DURATION]`` (``kill:numerical@2.5``, ``spike:link@30/20ms``).
 
     ``DURATION`` (``ms`` or ``s``) applies to the link's faults, ``cut:link`` and ``spike:link``
-    (defaults :data:`CUT_S`, :data:`SPIKE_S`).  A :class:`UserError` names what is wrong.
+    (defaults :data:`CUT_S`, :data:`SPIKE_S`).  In a test with several labs a scenario names the
+    lab it strikes: ``kill:experimental.B``, ``stop:emulator.B``, ``cut:link:B``, ``can:drop:B``,
+    ``diverge:B``, ``kill:recorder:B``.  A :class:`UserError` names what is wrong.
     """
     scenario, at, when = text.partition("@")
-    scenario = scenario.strip()
+    scenario, lab = _split_lab(scenario.strip())
     if scenario not in SCENARIOS:
         raise UserError(f"--inject {text}: unknown scenario {scenario!r}{did_you_mean(scenario, SCENARIOS)}; "
-                        f"choose one of: {', '.join(SCENARIOS)}")
+                        f"choose one of: {', '.join(SCENARIOS)} "
+                        "(with several labs add the lab: kill:experimental.B, can:drop:B)")
     if not at:
         raise UserError(f"--inject {text}: give the time too, SCENARIO@SECONDS (e.g. {scenario}@2)")
     seconds, slash, duration = when.partition("/")
@@ -112,11 +140,11 @@ def parse_injection(text: str) -> Injection:
     if not (math.isfinite(t) and t >= 0):
         raise UserError(f"--inject {text}: give a time >= 0 seconds after the test starts running")
     if not slash:
-        return Injection(scenario, t)
+        return Injection(scenario, t, lab=lab)
     if scenario not in ("cut:link", "spike:link"):
         raise UserError(f"--inject {text}: only cut:link and spike:link take a duration (/20ms); "
                         f"{scenario} has none")
-    return Injection(scenario, t, _duration(text, duration))
+    return Injection(scenario, t, _duration(text, duration), lab=lab)
 
 
 def _duration(text: str, value: str) -> float:
@@ -279,9 +307,10 @@ class Injector:
     coordinator : rths.sites.distributed.coordinator.Coordinator
         Its ``start`` event starts the clock; ``inject`` commands go through it.
     relay : rths.sites.distributed.wan.TcpRelay, optional
-        The link between the sites (``cut:link``, ``spike:link``).
+        The link between the numerical site and the lab the injection strikes (``cut:link``,
+        ``spike:link``).
     bus_url, node_ids
-        The CAN bus (``can:*``).
+        That lab's CAN bus (``can:*``).
     """
 
     injection: Injection
@@ -338,10 +367,13 @@ class Injector:
     def _act(self) -> str:
         inj = self.injection
         kind, target = inj.kind, inj.target
+        site = "experimental" if inj.lab is None else f"experimental.{inj.lab}"
         if target == "recorder":
-            self.coordinator.command("inject", scenario=inj.scenario)
-            return "the experimental site's recorder " + ("ends" if kind == "kill" else "stalls")
+            self.coordinator.command("inject", scenario=inj.scenario, site=site)
+            return f"the {site} site's recorder " + ("ends" if kind == "kill" else "stalls")
         if kind in ("kill", "stop"):
+            if inj.lab is not None:
+                target = f"{target}.{inj.lab}"
             proc = self.procs.get(target)
             if proc is None:
                 raise UserError(f"--inject {inj.scenario}: this run has no {target} process "
@@ -361,10 +393,10 @@ class Injector:
             self.relay.cut("stall", duration_s=d)
             return f"link stalled {d * 1e3:g} ms"
         if kind == "diverge":
-            self.coordinator.command("inject", scenario="diverge")
-            return f"the experimental site's command delayed {DIVERGE_DELAY_S * 1e3:g} ms"
+            self.coordinator.command("inject", scenario="diverge", site=site)
+            return f"the {site} site's command delayed {DIVERGE_DELAY_S * 1e3:g} ms"
         if target == "drop":
-            proc = self.procs.get("emulator")
+            proc = self.procs.get("emulator" if inj.lab is None else f"emulator.{inj.lab}")
             if proc is None:
                 raise UserError("--inject can:drop: this run starts no emulator process (experimental.emulator)")
             os.kill(proc.pid, signal.SIGUSR1)

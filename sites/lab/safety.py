@@ -111,15 +111,21 @@ class RecorderWatch:
         self.stall_s = float(stall_s)
         self._written = recorder.written
         self._since = time.monotonic()
+        self._checked = False
 
     def check(self, k: int) -> str | None:
-        """None while the recorder works, else why the test must stop."""
+        """None while the recorder works, else why the test must stop.
+
+        A stall counts from the first check that finds messages waiting, not from when the
+        watch was made: a lab that accepted a test may wait minutes for the other labs to accept
+        it (their identification), with nothing to write.
+        """
         rec = self.recorder
         if not rec.alive:
             return f"the {rec.site} site's recorder stopped at step {k} (its writer is gone)"
         now = time.monotonic()
-        if rec.written != self._written or not rec.waiting:
-            self._written, self._since = rec.written, now
+        if rec.written != self._written or not rec.waiting or not self._checked:
+            self._written, self._since, self._checked = rec.written, now, True
             return None
         if now - self._since > self.stall_s:
             return (f"the {rec.site} site's recorder wrote nothing for {now - self._since:.1f} s at step {k} "

@@ -5,7 +5,8 @@ a killed site is recovered chunk by chunk and says so), merges them by step inde
 the criteria (:func:`rths.analysis.recording.criteria_from_recording`) and draws tracking, error,
 force-displacement, tracking frequency response and loop timing
 (:func:`rths.analysis.recording_plots.plot_recording`).  The JSON written with ``--json`` holds
-the same ``"criteria"`` object as the live run's ``summary.json``.
+the same ``"criteria"`` object as the live run's ``summary.json`` (with several labs, its
+``"interfaces"`` too: each lab's file names its lab and the actuator column it drove).
 """
 
 from __future__ import annotations
@@ -76,7 +77,9 @@ def analyze_main(args) -> int:
     for note in res["notes"]:
         print(f"note: {note}")
     crit = res["criteria"]
-    print("  ".join(f"{k} {_fmt(v)}" for k, v in crit.items() if k != "void_reason"))
+    print("  ".join(f"{k} {_fmt(v)}" for k, v in crit.items() if k not in ("void_reason", "interfaces")))
+    for lab, one in (crit.get("interfaces") or {}).items():   # several labs: each interface's tracking
+        print(f"  interface {lab}: " + "  ".join(f"{k} {_fmt(v)}" for k, v in one.items()))
     if crit.get("void"):
         print(f"void: {crit.get('void_reason')}")
     for name, p in res["plots"].items():

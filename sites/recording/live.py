@@ -138,49 +138,57 @@ class WireTap:
     """The live view of a distributed run, from the wire: the coordinator's copy of the trials and
     measurements the sites exchange over zenoh, served on the recorder's topics and schemas
     (``/rths/numerical/trial``, ``/rths/experimental/daq``, ``/rths/experimental/command``), so
-    the shipped layout plots a run as it happens.  Callbacks (the coordinator blocks, it never
-    spins); the sites' own loops are untouched.
+    the shipped layout plots a run as it happens.  With several labs every lab's streams are
+    served: ``/rths/experimental.<lab>/{trial,daq,command}`` (the trials the numerical site sent
+    that lab).  Callbacks (the coordinator blocks, it never spins); the sites' own loops are
+    untouched.
     """
 
-    def __init__(self, session, test_id: str, live: LiveView, dt: float) -> None:
+    def __init__(self, session, test_id: str, live: LiveView, dt: float, sites=("experimental",)) -> None:
         import foxglove
 
         from rths.bus.messages import Daq, Decoder, Trial
-        from rths.bus.zenoh import key
+        from rths.bus.zenoh import key, lab_stream
         from rths.sites.recording.recorder import SCHEMAS, _encode, topic
 
         self.live, self.dt = live, float(dt)
         self._encode, self._Trial, self._Daq = _encode, Trial, Daq
         self._decode = Decoder("tap")
-        self._xd: dict[int, tuple] = {}
+        self._xd: dict[tuple, tuple] = {}
         self._ch = {}
-        for site, stream in (("numerical", "trial"), ("experimental", "daq"), ("experimental", "command")):
-            schema = foxglove.Schema(name=SCHEMAS[stream]["title"], encoding="jsonschema",
-                                     data=json.dumps(SCHEMAS[stream]).encode())
-            self._ch[stream] = foxglove.Channel(topic(site, stream), schema=schema, message_encoding="json",
-                                                context=live.context)
-        self._subs = [session.declare_subscriber(key(test_id, "numerical", "trial"), self._on),
-                      session.declare_subscriber(key(test_id, "experimental", "daq"), self._on)]
+        self._subs = []
+        for site in sites:
+            # a one-lab run keeps the recorder's topics; each of several labs gets its own
+            trial_at = "numerical" if site == "experimental" else site
+            for where, stream in ((trial_at, "trial"), (site, "daq"), (site, "command")):
+                schema = foxglove.Schema(name=SCHEMAS[stream]["title"], encoding="jsonschema",
+                                         data=json.dumps(SCHEMAS[stream]).encode())
+                self._ch[(site, stream)] = foxglove.Channel(topic(where, stream), schema=schema, message_encoding="json",
+                                                            context=live.context)
+            self._subs += [session.declare_subscriber(key(test_id, "numerical", lab_stream("trial", site)),
+                                                      lambda sample, site=site: self._on(site, sample)),
+                           session.declare_subscriber(key(test_id, site, "daq"),
+                                                      lambda sample, site=site: self._on(site, sample))]
         self.messages = 0
 
-    def _on(self, sample) -> None:
+    def _on(self, site: str, sample) -> None:
         msg = self._decode(sample.payload.to_bytes())
         if msg is None:
             return
         t_ns = time_ns()
         if isinstance(msg, self._Trial):
-            self._xd[msg.k] = msg.xd
+            self._xd[(site, msg.k)] = msg.xd
             data = self._encode(0, (0, msg.k, msg.k * self.dt, list(msg.xd), list(msg.vd), list(msg.ad),
                                     list(msg.aux) if msg.aux else None))
-            self._ch["trial"].base.log(data, t_ns)
+            self._ch[(site, "trial")].base.log(data, t_ns)
         elif isinstance(msg, self._Daq):
             truth = (list(msg.true_x), list(msg.true_f)) if msg.true_x is not None else (None, None)
-            self._ch["daq"].base.log(self._encode(2, (2, msg.k, (msg.k + 1) * self.dt, list(msg.xm), list(msg.fm),
-                                                      *truth)), t_ns)
-            xd = self._xd.pop(msg.k + 1, None)
+            self._ch[(site, "daq")].base.log(self._encode(2, (2, msg.k, (msg.k + 1) * self.dt, list(msg.xm),
+                                                              list(msg.fm), *truth)), t_ns)
+            xd = self._xd.pop((site, msg.k + 1), None)
             err = None if xd is None else [a - b for a, b in zip(msg.xm, xd)]
-            self._ch["command"].base.log(self._encode(1, (1, msg.k, msg.k * self.dt, list(msg.ctrl), err)), t_ns)
-            for old in [j for j in self._xd if j < msg.k - 64]:
+            self._ch[(site, "command")].base.log(self._encode(1, (1, msg.k, msg.k * self.dt, list(msg.ctrl), err)), t_ns)
+            for old in [j for j in self._xd if j[0] == site and j[1] < msg.k - 64]:
                 del self._xd[old]
         self.messages += 1
 

@@ -126,8 +126,8 @@ def topic(site: str, stream: str) -> str:
 
 
 def _check_site(site: str) -> str:
-    if not isinstance(site, str) or not site or not all(c.isalnum() or c in "-_" for c in site):
-        raise ValueError(f"site name must be letters, digits, '-' or '_' (it becomes a topic), got {site!r}")
+    if not isinstance(site, str) or not site or not all(c.isalnum() or c in "-_." for c in site):
+        raise ValueError(f"site name must be letters, digits, '-', '_' or '.' (it becomes a topic), got {site!r}")
     return site
 
 

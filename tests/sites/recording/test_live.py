@@ -173,3 +173,48 @@ def test_the_wire_tap_serves_a_distributed_runs_trials_and_measurements():
     # the error the controller of step k + 1 saw: daq k against trial k + 1
     errors = [(m["k"], m["error"][0]) for _, m in got["/rths/experimental/command"] if m.get("error")]
     assert errors and all(e == pytest.approx(0.9e-3 * k - 1e-3 * (k + 1)) for k, e in errors)
+
+
+def test_the_wire_tap_serves_every_lab_of_a_test_with_several():
+    """With several labs each lab's trials, measurements and errors are served on its own topics."""
+    from rths.bus.messages import encode_daq, encode_trial
+    from rths.bus.zenoh import free_port, key, open_session
+    from rths.sites.recording.live import WireTap
+
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    coord = open_session([ep])
+    site = open_session([f"tcp/127.0.0.1:{free_port()}"], [ep])
+    live = LiveView()
+    labs = ("experimental.A", "experimental.B")
+    tap = WireTap(coord, "tap2", live, 1 / 1024, sites=labs)
+    pubs = {lab: (site.declare_publisher(key("tap2", "numerical", f"trial/{lab[-1]}")),
+                  site.declare_publisher(key("tap2", lab, "daq"))) for lab in labs}
+    stop = threading.Event()
+
+    def loop():
+        k = 0
+        while not stop.is_set():
+            for i, (trial, daq) in enumerate(pubs.values()):
+                trial.put(encode_trial(k + 1, k + 2, (i + 1) * 1e-3 * (k + 1), 0.0, 0.0))
+                daq.put(encode_daq(k, k + 1, (i + 1) * 1e-3 * k, 10.0 * k, 0.0))
+            k += 1
+            time.sleep(0.002)
+
+    th = threading.Thread(target=loop)
+    th.start()
+    want = [f"/rths/{lab}/{stream}" for lab in labs for stream in ("trial", "daq", "command")]
+    try:
+        topics, got = asyncio.run(_client(live.url, want, min_each=20))
+    finally:
+        stop.set()
+        th.join()
+        tap.close()
+        live.close()
+        for pair in pubs.values():
+            for pub in pair:
+                pub.undeclare()
+        site.close()
+        coord.close()
+    assert set(want) <= set(topics)
+    body = got["/rths/experimental.B/daq"][-1][1]
+    assert body["xm"] == [pytest.approx(2e-3 * body["k"])]   # lab B's own measurement

@@ -276,3 +276,19 @@ def test_a_recorder_process_killed_or_stopped_is_seen_and_what_it_wrote_stays(tm
     stopped.close()                 # SIGCONT: everything queued is written before the footer
     s = read_site(tmp_path / "s.mcap")
     assert s.complete and s.streams["trial"]["k"].size == k == stopped.stats()["written"]
+
+
+def test_a_recorder_idle_before_the_test_is_not_a_stall(tmp_path):
+    """A lab accepts a test and then waits for the other labs (their identification) with nothing
+    to write: the first messages of the run must not read as a recorder that stalled."""
+    from rths.sites.lab.safety import RecorderWatch
+
+    rec = ProcessRecorder(tmp_path / "idle.mcap", "exp", dt=1e-3)
+    try:
+        watch = RecorderWatch(rec, stall_s=0.3)
+        time.sleep(0.6)
+        for k in range(64):
+            rec.log_trial(k, k * 1e-3, 0.0, 0.0, 0.0)
+        assert watch.check(0) is None
+    finally:
+        rec.close()
