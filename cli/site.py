@@ -152,6 +152,7 @@ def _emulator(defn, run_dir: Path | None, name: str | None = None) -> int:
         spin = (rt.spin_us if grant.policy == "SCHED_FIFO" else defn.experimental.emulator_spin_us) * 1e-6
         print(f"rths site emulator: {grant.policy} {grant.priority}: {grant.why}", file=sys.stderr, flush=True)
         if run_dir is not None:
-            (run_dir / f"emulator{'' if name is None else '.' + name}.realtime.json").write_text(json.dumps(grant.as_dict() | {"spin_us": spin * 1e6}))
+            got = run_dir / f"emulator{'' if name is None else '.' + name}.realtime.json"
+            got.write_text(json.dumps(grant.as_dict() | {"spin_us": spin * 1e6}))
         serve_emulator(defn.experimental.bus, emulator_config(defn), stop=stop, spin=spin)
     return 0

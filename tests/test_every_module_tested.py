@@ -32,7 +32,6 @@ PENDING: set[str] = {
     "rths.experiments.multi_actuator_plots",
     "rths.sites.distributed.coordinator",
     "rths.sites.distributed.experimental",
-    "rths.sites.distributed.link_check",
     "rths.sites.distributed.predicted",
     "rths.sites.distributed.shadow",
 }
