@@ -14,13 +14,13 @@ three figures the experimental site measures:
 - *the longest hold*: how long the command stood braked or at rest, waiting for a target, in
   the worst episode (the newest target's lateness beyond the extrapolation bound).
 
-==========  =============================================================================
-verdict     when
-==========  =============================================================================
-``held``    missed cycles < 1 %, late targets < 1 %, and the command never held
-``lost``    missed cycles >= 10 %, or late targets >= 10 %, or a hold of 50 ms or more
-``degraded``anything in between
-==========  =============================================================================
+============  =============================================================================
+verdict       when
+============  =============================================================================
+``held``      missed cycles < 1 %, late targets < 1 %, and the command never held
+``lost``      missed cycles >= 10 %, or late targets >= 10 %, or a hold of 50 ms or more
+``degraded``  anything in between
+============  =============================================================================
 
 Why these bounds: at 1 % a late cycle or target is an event (ten a second at 1024 Hz), each
 extrapolated to third order, and the criteria of such runs equal those of the lockstep run

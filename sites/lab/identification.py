@@ -7,11 +7,11 @@ or the nodes behind the CAN wire), through the same hybrid loop as a test
 (:func:`run_excitation`: ``run_hybrid`` with the command as a prescribed trajectory), and a fit
 turns the record into the model the controllers are designed from:
 
-:func:`identify`        one actuator (:func:`rths.identification.siso.identify_from_record`)
-:func:`identify_mimo`   several actuators on one specimen, one test each
-                        (:func:`rths.identification.mimo.identify_mimo_from_records`)
-:func:`identify_table`  a shake table from its displacement and accelerometer
-                        (:func:`rths.controllers.shake_table.identify_table_from_record`)
+- :func:`identify`: one actuator (:func:`rths.identification.siso.identify_from_record`);
+- :func:`identify_mimo`: several actuators on one specimen, one test each
+  (:func:`rths.identification.mimo.identify_mimo_from_records`);
+- :func:`identify_table`: a shake table from its displacement and accelerometer
+  (:func:`rths.controllers.shake_table.identify_table_from_record`).
 """
 
 from __future__ import annotations
