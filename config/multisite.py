@@ -194,3 +194,19 @@ def check_labs(defn: TestDefinition) -> None:
             msg = err["msg"].removeprefix("Value error, ").replace("experimental.", f"experimental.{name}.")
             raise ValueError(f"experimental.{name}" + (f".{field}" if field and field != "experimental" else "")
                              + f": {msg}") from None
+    _check_rates(defn)
+
+
+def _check_rates(defn: TestDefinition) -> None:
+    """One numerical step for every lab: the step the test's rate plan chooses
+    (:func:`rths.config.rates.rate_plan`) is the one each lab's own plan chooses, a whole number of
+    each lab's actuator periods."""
+    from rths.config.rates import rate_plan
+
+    numerical_hz = rate_plan(defn).numerical_hz
+    for name in defn.labs:
+        plan = lab_view(defn, name).rates
+        if abs(plan.numerical_hz - numerical_hz) > 1e-9 * numerical_hz:
+            raise ValueError(f"experimental.{name}.actuator_rate_hz = {plan.actuator_hz:g}: the labs share one numerical "
+                             f"step ({numerical_hz:g} Hz for this test, {plan.numerical_hz:g} Hz for lab {name}'s clock); "
+                             "give test.rate_hz, of which every lab's actuator_rate_hz is a whole multiple")
