@@ -27,7 +27,6 @@ EXEMPT = {
 #: modules still without a test, as the structure issue found them; each must still be untested
 #: (write its test, then drop it here): this list only shrinks
 PENDING: set[str] = {
-    "rths.experiments.mr_damper.studies",
     "rths.experiments.multi_actuator_plots",
     "rths.sites.distributed.coordinator",
     "rths.sites.distributed.experimental",
