@@ -31,7 +31,6 @@ PENDING: set[str] = {
     "rths.sites.distributed.coordinator",
     "rths.sites.distributed.experimental",
     "rths.sites.distributed.predicted",
-    "rths.sites.distributed.shadow",
 }
 #: ``main(["X", ...])`` or ``"rths", "X"``: a test runs the command X
 _RUNS_COMMAND = re.compile(r'(?:main\(\[|"rths",\s*)"([a-z][\w-]*)"(?!,\s*"--help")')
