@@ -30,7 +30,6 @@ PENDING: set[str] = {
     "rths.experiments.multi_actuator_plots",
     "rths.sites.distributed.coordinator",
     "rths.sites.distributed.experimental",
-    "rths.sites.distributed.predicted",
 }
 #: ``main(["X", ...])`` or ``"rths", "X"``: a test runs the command X
 _RUNS_COMMAND = re.compile(r'(?:main\(\[|"rths",\s*)"([a-z][\w-]*)"(?!,\s*"--help")')
