@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from rths.bus.messages import encode_daq
-from rths.bus.zenoh import LivelinessWatch, free_port, key, open_session
+from rths.bus.zenoh import key
 from rths.sites.distributed.predicted import PredictedSite
 from rths.sites.distributed.shadow import ShadowSite
 
@@ -33,17 +33,9 @@ class Spring:
 
 
 @pytest.fixture
-def sessions():
-    ep = f"tcp/127.0.0.1:{free_port()}"
-    num = open_session([ep])
-    lab = open_session([f"tcp/127.0.0.1:{free_port()}"], [ep])
-    token = lab.liveliness().declare_token(key(TEST, "experimental", "alive"))
-    watch = LivelinessWatch(num, TEST)
-    assert watch.wait_for(["experimental"], 5.0)
-    yield num, lab, watch
-    token.undeclare()
-    lab.close()
-    num.close()
+def sessions(two_peers):
+    p = two_peers(TEST)
+    return p.num, p.lab, p.watch
 
 
 def test_smith_force_and_the_measured_record(sessions):

@@ -10,7 +10,7 @@ import time
 import pytest
 
 from rths.bus.messages import Trial, decode, encode_daq
-from rths.bus.zenoh import Inbox, LivelinessWatch, free_port, key, open_session
+from rths.bus.zenoh import Inbox, key
 from rths.errors import LinkSilentError
 from rths.sites.distributed.shadow import Aborted, ShadowSite
 
@@ -18,21 +18,14 @@ TEST = "shadow"
 
 
 @pytest.fixture
-def link():
-    ep = f"tcp/127.0.0.1:{free_port()}"
-    num = open_session([ep])
-    lab = open_session([f"tcp/127.0.0.1:{free_port()}"], [ep])
-    token = lab.liveliness().declare_token(key(TEST, "experimental", "alive"))
-    watch = LivelinessWatch(num, TEST)
-    assert watch.wait_for(["experimental"], 5.0)
-    trials = Inbox(lab, key(TEST, "numerical", "trial"), poll=True)
-    daq = lab.declare_publisher(key(TEST, "experimental", "daq"))
-    site = ShadowSite(num, TEST, 1, watch=watch, link_timeout=0.5, abort=threading.Event())
+def link(two_peers):
+    p = two_peers(TEST)
+    trials = Inbox(p.lab, key(TEST, "numerical", "trial"), poll=True)
+    daq = p.lab.declare_publisher(key(TEST, "experimental", "daq"))
+    site = ShadowSite(p.num, TEST, 1, watch=p.watch, link_timeout=0.5, abort=threading.Event())
     time.sleep(0.2)   # the subscriptions reach the other peer
-    yield site, trials, daq, token
+    yield site, trials, daq, p.token
     site.close()
-    lab.close()
-    num.close()
 
 
 def _trial(inbox) -> Trial:
