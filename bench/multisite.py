@@ -113,10 +113,11 @@ def equality(tmp: Path, duration: float) -> dict:
 def cost(tmp: Path, duration: float, runs: int) -> dict:
     """Wall time per lockstep step with one lab and with two, interleaved."""
     per = {"one_lab": [], "two_labs": []}
-    paths = {"one_lab": _definition(tmp, "cost-one", mode="lockstep", duration=duration, setups=("emulated",), labs=1,
-                                    controller="pi-lead"),
+    # the example's own controller (model-based-fffb, each lab's from its identified model): the
+    # pi-lead loop of the two-lab frame is not stable enough, and lab B's energy indicator stopped it
+    paths = {"one_lab": _definition(tmp, "cost-one", mode="lockstep", duration=duration, setups=("emulated",), labs=1),
              "two_labs": _definition(tmp, "cost-two", mode="lockstep", duration=duration,
-                                     setups=("emulated", "emulated"), controller="pi-lead")}
+                                     setups=("emulated", "emulated"))}
     for i in range(runs):
         for name, path in paths.items():
             s = _rths_run(path, tmp)
