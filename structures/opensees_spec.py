@@ -120,7 +120,7 @@ def opensees_substructure(spec: dict, base_dir: str | Path, ground_motion, dt: f
     spec : dict
         ``{"opensees": "model.py", "interface": [[node, dof], ...], "integrator": {...},
         "record": [[node, dof], ...], "ground_motion_dof": 1}`` (see :class:`OpenSeesSpec`); the
-        test definition's ``kind`` and ``case`` may be in it.
+        test definition's ``kind``, ``case`` and ``k_exp`` may be in it.
     base_dir : str or Path
         Folder the script path is relative to (the test definition's).
     ground_motion : GroundMotion or array_like or None
@@ -140,6 +140,8 @@ def opensees_substructure(spec: dict, base_dir: str | Path, ground_motion, dt: f
     rths.errors.UserError
         Naming the field and its fix for a wrong spec, a missing script or a script that fails.
     """
+    # k_exp (the loop's operator splitting) is a field of [structure] but not of the model
+    spec = {key: value for key, value in spec.items() if key != "k_exp"}
     try:
         parsed = OpenSeesSpec.model_validate(spec)
     except ValidationError as exc:
