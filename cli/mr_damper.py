@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from rths.cli.common import controller_name
 from rths.experiments.mr_damper.model import RATE_HZ
 from rths.experiments.mr_damper.runs import load_record_by_name
 from rths.experiments.mr_damper.studies import format_table, run_mr_damper_benchmark
@@ -24,7 +25,8 @@ def add_benchmark_parser(subparsers):
     p.add_argument("--scale", type=float, default=0.4, help="ground-motion scale factor (default 0.4)")
     p.add_argument("--rate", type=float, default=RATE_HZ, help=f"loop rate in Hz (default {RATE_HZ:g})")
     p.add_argument("--seed", type=int, default=0, help="seed of the sensor noise")
-    p.add_argument("--controller", default="model-based-fffb", help="actuator controller (default model-based-fffb)")
+    p.add_argument("--controller", default="model-based-fffb", type=controller_name(), metavar="NAME",
+                   help="actuator controller (default model-based-fffb)")
     p.add_argument("--q-drift", type=float, default=None, help="LQR weight on the storey drifts (default 1)")
     p.add_argument("--no-reference", action="store_true", help="skip the ideal-actuator reference runs")
     p.add_argument("--no-force-tracking", action="store_true", help="skip the force-tracking exercise")
@@ -36,7 +38,6 @@ def add_benchmark_parser(subparsers):
     return p
 
 def _check_args(args) -> list[str]:
-    from rths.controllers.base import available
     from rths.errors import UserError
 
     records = [r.strip() for r in args.records.split(",") if r.strip()]
@@ -46,8 +47,6 @@ def _check_args(args) -> list[str]:
         raise UserError(f"--scale must be positive, got {args.scale}")
     if not args.rate > 0:
         raise UserError(f"--rate must be a positive sample rate in Hz, got {args.rate}")
-    if args.controller not in available():
-        raise UserError(f"--controller {args.controller!r} is unknown; choose one of: {', '.join(available())}")
     if args.q_drift is not None and not args.q_drift > 0:
         raise UserError(f"--q-drift must be positive, got {args.q_drift}")
     if args.record_dir is not None and not Path(args.record_dir).is_dir():
